@@ -1,0 +1,125 @@
+"""``slosh bench``: cost of the full scheme (MUSCL, LES, walls, probes, RK4) per particle.
+
+Figures (printed as a table and as JSON on the last line):
+- CPU-efficiency (paper, Table 1): wall time per iteration x cores / particles [us];
+- ns per neighbour pair per force evaluation: wall time per RHS evaluation x cores /
+  (particles x mean neighbours within 2h, fluid and wall) [ns];
+- per-phase breakdown [us per particle per step, core time];
+- memory: (peak RSS - RSS after JIT warm-up) / particles [KB] (the target applies at N >= 500k).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import time
+
+import numba
+import numpy as np
+
+from solver.case import build_case
+from solver.simulation import Simulation
+
+
+def bench_case(dims: int, particles: int, h_over_dr: float = 1.05) -> dict:
+    """A box half full of water, swaying at its first natural period, with 8 wall probes."""
+    dr = 0.01
+    if dims == 3:
+        nx = max(int(round((2.0 * particles) ** (1 / 3))), 4)
+        nz = max(int(round(particles / nx / nx)), 4)
+        L, B, H = nx * dr, nx * dr, nz * dr
+    else:
+        nx = max(int(round((2.0 * particles) ** 0.5)), 4)
+        nz = max(int(round(particles / nx)), 4)
+        L, B, H = 0.0, nx * dr, nz * dr
+    k = np.pi / B
+    period = 2 * np.pi / np.sqrt(9.81 * k * np.tanh(k * H))
+    probes = []
+    for m in range(8):
+        z = H * (m + 0.5) / 8
+        pos = [B * (m % 2), z] if dims == 2 else [L / 2, B * (m % 2), z]
+        nrm = [1.0 - 2 * (m % 2), 0.0] if dims == 2 else [0.0, 1.0 - 2 * (m % 2), 0.0]
+        probes.append({"name": f"P{m}", "position": pos, "normal": nrm})
+    tank = {"breadth": B, "height": 2 * H}
+    if dims == 3:
+        tank["length"] = L
+    return {
+        "name": f"bench-{dims}d", "dims": dims, "tank": tank, "water": {"H": H},
+        "fluid": {"c0": float(10 * np.sqrt(9.81 * H) * 1.2)},
+        "resolution": {"dr": dr, "h_over_dr": h_over_dr},
+        "motion": {"kind": "harmonic", "dof": "sway", "amplitude": 0.05 * H, "period": float(period),
+                   "pivot": [L / 2, B / 2, H]},
+        "time": {"t_end": 1.0}, "probes": probes,
+    }
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize()
+
+
+def _cpu_model() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20) -> dict:
+    # JIT warm-up on a tiny case so the memory figure excludes compilation
+    tiny = Simulation(build_case(bench_case(dims, 2000)))
+    for _ in range(2):
+        tiny.advance(0.1)
+        tiny.diagnostics()
+        tiny.probe_pressures()
+    del tiny
+    rss0 = _rss_bytes()
+    sim = Simulation(build_case(bench_case(dims, particles)))
+    umax = 0.0
+    sim.advance(umax)  # first step outside the timing
+    for key in sim.times.seconds:
+        sim.times.seconds[key] = 0.0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.advance(umax)
+        umax = sim.diagnostics().max_mach * sim.prm.c0
+        sim.probe_pressures()
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    threads = numba.get_num_threads()
+    n = sim.n
+    nbr = sim.mean_neighbours()
+    per_step = wall / steps
+    result = {
+        "dims": dims, "particles": n, "wall_particles": int(len(sim.wall_pos)), "steps": steps, "threads": threads,
+        "h_over_dr": sim.case.resolution.h_over_dr, "mean_neighbours": round(nbr, 2),
+        "cpu_efficiency_us": per_step * threads / n * 1e6,
+        "ns_per_pair": per_step / 4 * threads / (n * nbr) * 1e9,
+        "steps_per_s": 1.0 / per_step,
+        "neighbour_rebuilds": sim.rebuilds - 1,
+        "phases_us_per_particle_step": {k: v / steps * threads / n * 1e6 for k, v in sim.times.seconds.items()},
+        "memory_kb_per_particle": (peak - rss0) / n / 1024,
+        "memory_target_applies": n >= 500_000,
+        "machine": f"{_cpu_model()}, {numba.config.NUMBA_NUM_THREADS} hardware threads",
+    }
+    _print_table(result)
+    print(json.dumps(result))
+    return result
+
+
+def _print_table(r: dict) -> None:
+    print(f"slosh bench: {r['dims']}D, {r['particles']} particles (+{r['wall_particles']} wall), "
+          f"h/dr = {r['h_over_dr']}, {r['mean_neighbours']} neighbours, {r['steps']} steps, {r['threads']} threads")
+    print(f"  machine: {r['machine']}")
+    print(f"  CPU-efficiency       {r['cpu_efficiency_us']:8.2f} us  (wall/iteration x cores / particles)")
+    print(f"  per pair and RHS     {r['ns_per_pair']:8.2f} ns")
+    print(f"  steps per second     {r['steps_per_s']:8.2f}")
+    print(f"  memory per particle  {r['memory_kb_per_particle']:8.3f} KB"
+          + ("" if r["memory_target_applies"] else "  (target applies at N >= 500k)"))
+    print("  phase                us per particle-step (core time)")
+    for k, v in r["phases_us_per_particle_step"].items():
+        print(f"    {k:<18} {v:8.3f}")

@@ -1,0 +1,284 @@
+"""The typed case model: the one source of defaults for a run.
+
+A case file is TOML whose tables override the defaults below; the REST gateway later
+accepts the same model as JSON. Every field is at the *simulated* scale in SI units
+(see "Conventions" in the system spec); ``output.report_scale`` (Froude lambda)
+converts what is reported to ship scale. Unknown keys are rejected and every error
+names the field path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from solver.geometry import TankGeometry, make_tank
+from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
+
+DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+
+
+class CaseError(ValueError):
+    """A case that cannot be run; the message names the field path."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class Fluid(_Model):
+    rho0: float = Field(1000.0, gt=0, description="reference density at the free surface [kg/m^3]")
+    c0: float = Field(20.0, gt=0, description="artificial speed of sound, eq. (2)-(3) [m/s]")
+    mu: float = Field(1.0e-3, ge=0, description="dynamic viscosity [Pa s]")
+    g: float = Field(9.81, ge=0, description="gravity, along -z of the world frame [m/s^2]")
+    Cs: float = Field(0.18, ge=0, description="Smagorinsky constant, eq. (7) [-]")
+
+
+class BoxTank(_Model):
+    kind: Literal["box"] = "box"
+    breadth: float = Field(1.0, gt=0, description="extent along y (across the tank) [m]")
+    height: float = Field(1.0, gt=0, description="extent along z (up) [m]")
+    length: float = Field(1.0, gt=0, description="extent along x (3D only) [m]")
+
+
+class PolygonTank(_Model):
+    kind: Literal["polygon"] = "polygon"
+    vertices: list[tuple[float, float]] = Field(
+        ..., min_length=3, description="convex cross-section, (y, z) vertices in order [m]"
+    )
+    length: float = Field(1.0, gt=0, description="extrusion along x (3D only) [m]")
+
+
+Tank = Annotated[Union[BoxTank, PolygonTank], Field(discriminator="kind")]
+
+
+class FillWater(_Model):
+    kind: Literal["fill"] = "fill"
+    H: float = Field(0.5, gt=0, description="still-water fill height above the tank bottom [m]")
+    mode1_amplitude: float = Field(
+        0.0,
+        description="initial first-mode standing-wave amplitude A, surface H + A cos(pi y'/B) "
+        "for free-oscillation tests (rectangular tanks) [m]",
+    )
+
+
+class ColumnWater(_Model):
+    kind: Literal["column"] = "column"
+    y: tuple[float, float] = Field((0.0, 1.0), description="column extent along y [m]")
+    z: tuple[float, float] = Field((0.0, 2.0), description="column extent along z [m]")
+    x: tuple[float, float] | None = Field(None, description="column extent along x (3D; default: the whole length) [m]")
+
+
+Water = Annotated[Union[FillWater, ColumnWater], Field(discriminator="kind")]
+
+
+class Resolution(_Model):
+    H_over_dr: float | None = Field(None, gt=0, description="water depth (fill H or column height) over dr [-]")
+    dr: float | None = Field(None, gt=0, description="initial particle spacing [m]")
+    h_over_dr: float = Field(1.5, ge=1.0, le=3.0, description="smoothing length over dr; kernel support is 2h [-]")
+    cfl: float = Field(0.6, gt=0, le=1.0, description="dt = cfl h / c0, sec. 4.4 [-]")
+    kernel: str = Field("wendland-c2", description=f"one of {sorted(KERNELS)}")
+    riemann: str = Field("acoustic", description=f"one of {sorted(RIEMANN_SOLVERS)}")
+    limiter: str = Field("vanleer", description=f"MUSCL slope limiter, one of {sorted(LIMITERS)}")
+    skin: float = Field(0.3, ge=0.0, le=1.0, description="neighbour-list skin as a fraction of h [-]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Resolution":
+        if (self.H_over_dr is None) == (self.dr is None):
+            raise ValueError("give exactly one of H_over_dr and dr")
+        for field, table in (("kernel", KERNELS), ("riemann", RIEMANN_SOLVERS), ("limiter", LIMITERS)):
+            if getattr(self, field) not in table:
+                raise ValueError(f"{field} {getattr(self, field)!r} is not one of {sorted(table)}")
+        return self
+
+
+class Time(_Model):
+    t_end: float = Field(1.0, gt=0, description="end of the simulated time [s]")
+    warmup: float = Field(0.0, ge=0, description="time after which impact statistics count [s]")
+
+
+class NoMotion(_Model):
+    kind: Literal["none"] = "none"
+    pivot: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="(x, y, z) in the tank frame [m]")
+
+
+class HarmonicMotion(_Model):
+    kind: Literal["harmonic"] = "harmonic"
+    pivot: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="(x, y, z) in the tank frame [m]")
+    dof: Literal["surge", "sway", "heave", "roll", "pitch", "yaw"] = "sway"
+    amplitude: float = Field(0.01, description="amplitude [m] (translations) or [deg] (rotations)")
+    period: float = Field(1.0, gt=0, description="period [s]")
+    ramp: float = Field(0.0, ge=0, description="C2 (quintic) ramp-up time of the amplitude [s]")
+
+
+class FileMotion(_Model):
+    kind: Literal["file"] = "file"
+    pivot: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="(x, y, z) in the tank frame [m]")
+    path: str = Field(..., description="CSV (t,surge,sway,heave,roll,pitch,yaw) or HDF5 motion history")
+    scale: Literal["model", "ship"] | None = Field(
+        None, description="scale of the file's values; overrides the file's '# scale =' line"
+    )
+    time_offset: float = Field(0.0, ge=0, description="history time (converted to the simulated scale) at t = 0 [s]")
+
+
+Motion = Annotated[Union[NoMotion, HarmonicMotion, FileMotion], Field(discriminator="kind")]
+
+
+class Probe(_Model):
+    name: str = Field(..., min_length=1)
+    position: list[float] = Field(..., description="point on a wall: (y, z) in 2D, (x, y, z) in 3D [m]")
+    normal: list[float] = Field(..., description="inward wall normal, same components as position [-]")
+
+
+class Output(_Model):
+    dir: str = Field("out", description="output directory (relative to the working directory)")
+    probe_every: int = Field(1, ge=1, description="probe sampling interval [steps]")
+    snapshot_every: float = Field(0.0, ge=0, description="particle snapshot interval, 0 = start and end only [s]")
+    status_every: float = Field(1.0, gt=0, description="status/diagnostics interval [s of wall time]")
+    report_scale: float = Field(1.0, ge=1.0, description="Froude lambda from simulated to reported (ship) scale [-]")
+
+
+class Limits(_Model):
+    max_drho: float = Field(0.3, gt=0, description="stop as diverged when max |drho/rho| passes this [-]")
+    probe_wet_fraction: float = Field(
+        0.2, gt=0, lt=1, description="kernel-sum fraction under which a probe reads dry (0 Pa) [-]"
+    )
+
+
+class Case(_Model):
+    name: str = Field("case", description="short name, used in outputs")
+    description: str = Field("", description="what the case reproduces")
+    dims: Literal[2, 3] = Field(2, description="2: transverse (y, z) section; 3: (x, y, z)")
+    fluid: Fluid = Field(default_factory=Fluid)
+    tank: Tank = Field(default_factory=BoxTank)
+    water: Water = Field(default_factory=FillWater)
+    resolution: Resolution = Field(default_factory=lambda: Resolution(H_over_dr=20))
+    time: Time = Field(default_factory=Time)
+    motion: Motion = Field(default_factory=NoMotion)
+    probes: list[Probe] = Field(default_factory=list)
+    output: Output = Field(default_factory=Output)
+    limits: Limits = Field(default_factory=Limits)
+
+    @model_validator(mode="after")
+    def _check(self) -> "Case":
+        _check_geometry(self)
+        names = [p.name for p in self.probes]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"probes: duplicated names {sorted(dup)}")
+        return self
+
+    # ---- derived quantities -------------------------------------------------
+    @property
+    def water_depth(self) -> float:
+        """Depth used by ``H_over_dr``: the fill height or the column height [m]."""
+        w = self.water
+        return w.H if isinstance(w, FillWater) else w.z[1] - w.z[0]
+
+    @property
+    def dr(self) -> float:
+        r = self.resolution
+        return r.dr if r.dr is not None else self.water_depth / r.H_over_dr
+
+    @property
+    def h(self) -> float:
+        return self.resolution.h_over_dr * self.dr
+
+    @property
+    def dt(self) -> float:
+        """Fixed time step dt = CFL h / c0 (sec. 4.4) [s]."""
+        return self.resolution.cfl * self.h / self.fluid.c0
+
+    @property
+    def n_steps(self) -> int:
+        return int(math.ceil(self.time.t_end / self.dt - 1e-9))
+
+    def tank_geometry(self) -> TankGeometry:
+        return make_tank(self.dims, tank_vertices(self.tank), self.tank.length)
+
+    def resolved_dict(self) -> dict:
+        return self.model_dump(mode="json")
+
+    def case_hash(self) -> str:
+        blob = json.dumps(self.resolved_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def tank_vertices(tank) -> list[tuple[float, float]]:
+    if isinstance(tank, BoxTank):
+        return [(0.0, 0.0), (tank.breadth, 0.0), (tank.breadth, tank.height), (0.0, tank.height)]
+    return list(tank.vertices)
+
+
+def _check_geometry(case: Case) -> None:
+    """Physical consistency of tank, water, resolution and probes (raises ValueError)."""
+    try:
+        geo = case.tank_geometry()
+    except ValueError as err:
+        raise ValueError(f"tank.vertices: {err}") from None
+    lo, hi = geo.bounds()
+    size = float(np.min((hi - lo)[1:] if case.dims == 2 else (hi - lo)))
+    w = case.water
+    if isinstance(w, FillWater):
+        if w.H > geo.zmax - geo.zmin:
+            raise ValueError(f"water.H: fill height {w.H} m is above the tank ({geo.zmax - geo.zmin} m high)")
+        if abs(w.mode1_amplitude) >= min(w.H, geo.zmax - geo.zmin - w.H) and w.mode1_amplitude != 0:
+            raise ValueError("water.mode1_amplitude: the perturbed surface leaves the tank")
+    else:
+        corners = [(0.0 if w.x is None else w.x[i % 2], w.y[i // 2 % 2], w.z[i // 4]) for i in range(8)]
+        if w.y[1] <= w.y[0] or w.z[1] <= w.z[0] or (w.x is not None and w.x[1] <= w.x[0]):
+            raise ValueError("water: column ranges must be increasing")
+        pts = np.array(corners)
+        if case.dims == 2:
+            pts[:, 0] = 0.0
+        if np.any(geo.outside(pts) > 1e-9 * size):
+            raise ValueError("water: the column is not inside the tank")
+    if case.dr > size / 4:
+        raise ValueError(f"resolution: dr = {case.dr:.4g} m is too coarse for a tank {size:.4g} m across")
+    if case.dims == 2 and isinstance(case.motion, HarmonicMotion) and case.motion.dof not in ("sway", "heave", "roll"):
+        raise ValueError(f"motion.dof: a 2D (y, z) run moves only in sway, heave and roll, not {case.motion.dof}")
+    for k, pr in enumerate(case.probes):
+        if len(pr.position) != case.dims or len(pr.normal) != case.dims:
+            raise ValueError(f"probes.{k}: position and normal need {case.dims} components in {case.dims}D")
+        if np.linalg.norm(pr.normal) == 0:
+            raise ValueError(f"probes.{k}.normal: zero vector")
+        r = np.array([[0.0] * (3 - case.dims) + list(pr.position)])
+        if geo.outside(r)[0] > 1e-3 * size or geo.outside(r)[0] < -1e-3 * size:
+            raise ValueError(f"probes.{k}.position: probe {pr.name!r} is not on a wall")
+
+
+def format_validation_error(err: ValidationError) -> str:
+    """One line per problem, each starting with the dotted field path."""
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("box", "polygon", "fill", "column", "none", "harmonic", "file")))
+        msg = e["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc}: {msg}" if loc else msg)
+    return "\n".join(lines)
+
+
+#: the variant a table gets when it does not say ``kind``
+_DEFAULT_KINDS = {"tank": "box", "water": "fill", "motion": "none"}
+
+
+def build_case(data: dict, *, base_dir: Path | None = None) -> Case:
+    """Validate a case from a mapping; raise CaseError naming the field path."""
+    data = dict(data)
+    for key, kind in _DEFAULT_KINDS.items():
+        if isinstance(data.get(key), dict) and "kind" not in data[key]:
+            data[key] = {"kind": kind, **data[key]}
+    try:
+        case = Case.model_validate(data)
+    except ValidationError as err:
+        raise CaseError(format_validation_error(err)) from None
+    if isinstance(case.motion, FileMotion) and base_dir is not None:
+        p = Path(case.motion.path)
+        if not p.is_absolute():
+            case.motion.path = str((base_dir / p).resolve())
+    return case

@@ -1,0 +1,139 @@
+"""The solver's subcommands of ``slosh``: run, cases, case, bench, warm-cache.
+
+Exit codes: 0 done, 2 bad input (nothing written), 3 the run failed (diverged).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numba
+
+from solver.case import CaseError
+from solver.library import builtin_description, builtin_names, case_to_toml, load_case
+from solver.motion import MotionError
+
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 3
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a case (built-in name or TOML file)")
+    p.add_argument("case", help="built-in case name or path to a .toml case file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a case field, e.g. --set time.t_end=2.5 (repeatable)")
+    p.add_argument("--out", type=Path, help="output directory (default: the case's output.dir)")
+    p.add_argument("--threads", type=int, help="numba threads (default: all cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("cases", help="list the built-in cases")
+    p.set_defaults(func=cmd_cases)
+
+    p = sub.add_parser("case", help="show a resolved case or the case JSON Schema")
+    csub = p.add_subparsers(dest="case_cmd", required=True)
+    q = csub.add_parser("show", help="print the resolved TOML of a case")
+    q.add_argument("case")
+    q.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    q.set_defaults(func=cmd_case_show)
+    q = csub.add_parser("schema", help="print the JSON Schema of the case model")
+    q.set_defaults(func=cmd_case_schema)
+
+    p = sub.add_parser("bench", help="benchmark the full scheme (CPU-efficiency, ns per pair)")
+    p.add_argument("--dims", type=int, choices=(2, 3), default=3)
+    p.add_argument("--particles", type=int, default=100_000)
+    p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--threads", type=int)
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("warm-cache", help="compile and cache every numba kernel (run by make install)")
+    p.set_defaults(func=cmd_warm_cache)
+
+
+def _threads(n: int | None) -> None:
+    if n:
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
+
+def cmd_run(args) -> int:
+    from solver.run import run_case
+
+    _threads(args.threads)
+    try:
+        case = load_case(args.case, args.overrides)
+        out = args.out or Path(case.output.dir)
+        summary = run_case(case, out, progress=not args.quiet)
+    except (CaseError, MotionError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print_summary(summary, out)
+    if summary["state"] == "failed":
+        print(f"error: run failed: {summary['reason']}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def print_summary(s: dict, out: Path) -> None:
+    rows = [
+        ("case", s["case"]), ("state", s["state"]), ("dims", s["dims"]), ("particles", s["particles"]),
+        ("steps", s["steps"]), ("dt [s, simulated]", f"{s['dt_s']:.4g}"),
+        ("simulated time [s, simulated]", f"{s['simulated_time_s']:.4g}"),
+        ("wall time [s]", f"{s['wall_time_s']:.1f}"), ("threads x ranks", f"{s['threads']} x {s['ranks']}"),
+        ("CPU-efficiency [us]", f"{s['cpu_efficiency_us']:.2f}"), ("volume drift [-]", f"{s['volume_drift']:.2e}"),
+        ("max Mach [-]", f"{s['max_mach']:.3f}"), ("max |drho/rho| [-]", f"{s['max_drho']:.4f}"),
+        ("outputs", f"{out}/probes.h5, {out}/run.json, {out}/snapshots/"),
+    ]
+    w = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{w}}  {v}")
+
+
+def cmd_cases(args) -> int:
+    names = builtin_names()
+    w = max(len(n) for n in names)
+    for n in names:
+        print(f"{n:<{w}}  {builtin_description(n)}")
+    return 0
+
+
+def cmd_case_show(args) -> int:
+    try:
+        case = load_case(args.case, args.overrides)
+    except CaseError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"# resolved case {case.name!r} (hash {case.case_hash()}); all fields at the simulated scale, SI units")
+    print(f"# particles ~ see `slosh run --dry-run`; dr = {case.dr:.6g} m, h = {case.h:.6g} m, dt = {case.dt:.6g} s, "
+          f"steps = {case.n_steps}")
+    print(case_to_toml(case), end="")
+    return 0
+
+
+def cmd_case_schema(args) -> int:
+    from solver.case import Case
+
+    print(json.dumps(Case.model_json_schema(), indent=2))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from solver.bench import run_bench
+
+    _threads(args.threads)
+    run_bench(dims=args.dims, particles=args.particles, steps=args.steps)
+    return 0
+
+
+def cmd_warm_cache(args) -> int:
+    from solver.run import run_case
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for dims in (2, 3):
+            case = load_case(f"hydrostatic-{dims}d", ["time.t_end=0.002", "resolution.H_over_dr=6"])
+            run_case(case, Path(tmp) / str(dims), progress=False)
+    print("numba kernels compiled and cached")
+    return 0

@@ -1,0 +1,44 @@
+"""Global diagnostics of the particle state, computed outside the force loop."""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, parallel=True)
+def reduce_state(pos, vel, vol, mass, rho0, normals, offsets):
+    """Sums and extrema of the state.
+
+    Returns (sum V, kinetic energy, potential energy m g z / g, max |u|, max |rho/rho0 - 1|,
+    particles outside the tank, non-finite values found). The potential energy is
+    returned per unit g so the caller applies the tank-frame gravity.
+    """
+    n = pos.shape[0]
+    sv = 0.0
+    ke = 0.0
+    mz = 0.0
+    umax = 0.0
+    dmax = 0.0
+    nout = 0
+    nbad = 0
+    for i in prange(n):
+        u2 = vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2
+        sv += vol[i]
+        ke += 0.5 * mass[i] * u2
+        mz += mass[i] * pos[i, 2]
+        umax = max(umax, math.sqrt(u2))
+        dmax = max(dmax, abs(mass[i] / vol[i] / rho0 - 1.0))
+        out = 0
+        for k in range(normals.shape[0]):
+            s = normals[k, 0] * pos[i, 0] + normals[k, 1] * pos[i, 1] + normals[k, 2] * pos[i, 2] - offsets[k]
+            if s < 0.0:
+                out = 1
+        nout += out
+        if not (math.isfinite(u2) and math.isfinite(vol[i]) and math.isfinite(pos[i, 0] + pos[i, 1] + pos[i, 2])):
+            nbad += 1
+    return sv, ke, mz, umax, dmax, nout, nbad
+
+
+def total_momentum(vel: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    return (mass[:, None] * vel).sum(axis=0)

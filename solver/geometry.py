@@ -1,0 +1,192 @@
+"""Tank geometry: convex prismatic tanks as sets of planes, and particle generation.
+
+Coordinates are always 3-vectors (x, y, z): x along the tank length, y across, z up.
+A 2D run lives in the transverse plane x = 0 and uses only the (y, z) components.
+A tank is a convex polygonal cross-section in (y, z), extruded along x in 3D.
+Each wall plane k has an inward unit normal n_k and offset d_k; the signed distance
+s_k(r) = n_k . r - d_k is positive inside the tank.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def polygon_ccw(vertices) -> np.ndarray:
+    """Vertices as an (n, 2) array in counter-clockwise order; raise if not convex."""
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
+        raise ValueError("a polygon needs at least 3 (y, z) vertices")
+    area2 = np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
+    if abs(area2) < 1e-12:
+        raise ValueError("the polygon has zero area")
+    if area2 < 0:
+        v = v[::-1].copy()
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    if np.any(cross < -1e-12 * np.max(np.abs(e)) ** 2):
+        raise ValueError("the polygon is not convex")
+    if np.any(np.linalg.norm(e, axis=1) < 1e-12):
+        raise ValueError("the polygon has repeated vertices")
+    return v
+
+
+@dataclass(frozen=True)
+class TankGeometry:
+    """A convex prismatic tank in the tank frame."""
+
+    dims: int
+    polygon: np.ndarray  # (n, 2) CCW (y, z) vertices [m]
+    length: float  # along x, 3D only [m]
+    normals: np.ndarray  # (K, 3) inward unit normals
+    offsets: np.ndarray  # (K,) plane offsets d_k [m]
+
+    @property
+    def zmin(self) -> float:
+        return float(self.polygon[:, 1].min())
+
+    @property
+    def zmax(self) -> float:
+        return float(self.polygon[:, 1].max())
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([0.0, self.polygon[:, 0].min(), self.polygon[:, 1].min()])
+        hi = np.array([self.length if self.dims == 3 else 0.0, self.polygon[:, 0].max(), self.polygon[:, 1].max()])
+        return lo, hi
+
+    def signed(self, pts: np.ndarray) -> np.ndarray:
+        """(n, K) signed distances, positive inside."""
+        return pts @ self.normals.T - self.offsets
+
+    def outside(self, pts: np.ndarray) -> np.ndarray:
+        """Largest plane violation, positive outside [m]."""
+        return np.max(-self.signed(pts), axis=1)
+
+    def distance_outside(self, pts: np.ndarray) -> np.ndarray:
+        """Euclidean distance from outside points to the tank (0 inside) [m]."""
+        d2 = _polygon_distance(pts[:, 1:], self.polygon)
+        if self.dims == 3:
+            dx = np.maximum(np.maximum(-pts[:, 0], pts[:, 0] - self.length), 0.0)
+            return np.sqrt(d2**2 + dx**2)
+        return d2
+
+    def wall_area(self) -> float:
+        """Wetted-wall area scale: perimeter (2D, per unit depth) or surface (3D) [m or m^2]."""
+        per = float(np.sum(np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1)))
+        if self.dims == 2:
+            return per
+        return per * self.length + 2.0 * polygon_area(self.polygon)
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    return 0.5 * float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
+
+
+def _polygon_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance of (n, 2) points to a convex polygon (0 inside)."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("nkd,kd->nk", p[:, None, :] - a[None], ab) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    d = np.min(np.linalg.norm(p[:, None, :] - closest, axis=2), axis=1)
+    inside = np.all((ab[None, :, 0] * (p[:, None, 1] - a[None, :, 1]) - ab[None, :, 1] * (p[:, None, 0] - a[None, :, 0])) >= 0, axis=1)
+    return np.where(inside, 0.0, d)
+
+
+def make_tank(dims: int, vertices, length: float) -> TankGeometry:
+    poly = polygon_ccw(vertices)
+    normals, offsets = [], []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        t = (b - a) / np.linalg.norm(b - a)
+        n = np.array([0.0, -t[1], t[0]])  # inward for a CCW polygon
+        normals.append(n)
+        offsets.append(n[1] * a[0] + n[2] * a[1])
+    if dims == 3:
+        normals += [np.array([1.0, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0])]
+        offsets += [0.0, -length]
+    return TankGeometry(dims, poly, float(length), np.array(normals), np.array(offsets))
+
+
+def lattice(lo: np.ndarray, hi: np.ndarray, dr: float, dims: int) -> np.ndarray:
+    """Cell-centred lattice points (i + 1/2) dr from ``lo`` that lie below ``hi``."""
+    axes = []
+    for k in range(3):
+        if dims == 2 and k == 0:
+            axes.append(np.array([0.0]))
+            continue
+        n = int(np.floor((hi[k] - lo[k]) / dr + 1e-9))
+        axes.append(lo[k] + (np.arange(n) + 0.5) * dr)
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([a.ravel() for a in g], axis=1)
+
+
+def wall_particles(tank: TankGeometry, dr: float, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed boundary particles in layers parallel to each wall plane, out to ``reach``.
+
+    Each plane owns the outside points for which it is the most violated plane, so that
+    the layers of neighbouring planes tile the corner wedges (chamfers included)
+    without overlap. Lattices are aligned with the fluid lattice along the axes.
+    Returns positions (M, 3) and the inward normal of each particle's plane (M, 3).
+    """
+    lo, hi = tank.bounds()
+    lo_g = lo - reach - dr
+    hi_g = hi + reach + dr
+    n_layers = int(np.ceil(reach / dr)) + 1
+    out, normals = [], []
+    for k, n in enumerate(tank.normals):
+        t1, t2 = _plane_basis(n, tank.dims)
+        p0 = n * tank.offsets[k]
+        corners = np.array(np.meshgrid(*zip(lo_g, hi_g), indexing="ij")).reshape(3, -1).T
+        c1 = (corners - p0) @ t1
+        # align the in-plane lattice with the fluid lattice (origin at lo + dr/2)
+        s1 = _aligned_range(c1.min(), c1.max(), ((lo + 0.5 * dr) - p0) @ t1, dr)
+        grids = [s1]
+        if t2 is not None:
+            c2 = (corners - p0) @ t2
+            grids.append(_aligned_range(c2.min(), c2.max(), ((lo + 0.5 * dr) - p0) @ t2, dr))
+        for layer in range(n_layers):
+            base = p0 - (layer + 0.5) * dr * n
+            if t2 is None:
+                pts = base + s1[:, None] * t1
+            else:
+                a, b = np.meshgrid(grids[0], grids[1], indexing="ij")
+                pts = base + a.ravel()[:, None] * t1 + b.ravel()[:, None] * t2
+            viol = -tank.signed(pts)
+            vmax = viol.max(axis=1)
+            tol = 1e-6 * dr
+            owner = np.argmax(viol >= (vmax - tol)[:, None], axis=1)
+            keep = (owner == k) & (vmax > 0) & (tank.distance_outside(pts) <= reach + 1e-9)
+            out.append(pts[keep])
+            normals.append(np.tile(n, (int(keep.sum()), 1)))
+    pts = np.concatenate(out) if out else np.zeros((0, 3))
+    keep = _dedupe(pts, 0.3 * dr)
+    return pts[keep], np.concatenate(normals)[keep] if normals else np.zeros((0, 3))
+
+
+def _plane_basis(n: np.ndarray, dims: int):
+    if dims == 2 or abs(n[0]) < 0.5:
+        t1 = np.array([0.0, n[2], -n[1]])
+        t1 /= np.linalg.norm(t1)
+        return t1, (np.array([1.0, 0.0, 0.0]) if dims == 3 else None)
+    return np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+
+
+def _aligned_range(cmin: float, cmax: float, anchor: float, dr: float) -> np.ndarray:
+    i0 = int(np.floor((cmin - anchor) / dr)) - 1
+    i1 = int(np.ceil((cmax - anchor) / dr)) + 1
+    return anchor + np.arange(i0, i1 + 1) * dr
+
+
+def _dedupe(pts: np.ndarray, tol: float) -> np.ndarray:
+    """Mask keeping one point of every cluster closer than ``tol``."""
+    drop = np.zeros(len(pts), dtype=bool)
+    if len(pts) == 0:
+        return ~drop
+    for i, j in cKDTree(pts).query_pairs(tol, output_type="ndarray"):
+        if not drop[i]:
+            drop[j] = True
+    return ~drop

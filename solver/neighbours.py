@@ -1,0 +1,130 @@
+"""Cell-linked neighbour search producing Verlet lists in CSR form.
+
+Particles are binned on a fixed global grid (cell size >= search radius) and sorted by
+(cell, global id); neighbours are then enumerated in a fixed cell order and, inside a
+cell, by global id. The order of every pair sum is therefore a property of the particle
+configuration, not of the particles' storage order, which later lets MPI ranks and
+restarts reproduce the same round-off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@dataclass(frozen=True)
+class Grid:
+    origin: np.ndarray  # (3,) lower corner [m]
+    cell: float  # cell size [m]
+    shape: tuple[int, int, int]  # cells along x, y, z
+
+    @staticmethod
+    def covering(lo: np.ndarray, hi: np.ndarray, cell: float, dims: int) -> "Grid":
+        origin = lo - cell
+        n = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64) + 2, 1)
+        if dims == 2:
+            origin = origin.copy()
+            origin[0] = -0.5 * cell
+            n[0] = 1
+        return Grid(origin.astype(np.float64), float(cell), (int(n[0]), int(n[1]), int(n[2])))
+
+    @property
+    def ncells(self) -> int:
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def dims_array(self) -> np.ndarray:
+        return np.array(self.shape, dtype=np.int64)
+
+
+@njit(cache=True, parallel=True)
+def cell_of(pos, origin, cell, shape):
+    """Linear cell index of each point, clamped to the grid."""
+    n = pos.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    for i in prange(n):
+        c = 0
+        for k in range(3):
+            ik = int(np.floor((pos[i, k] - origin[k]) / cell))
+            ik = min(max(ik, 0), shape[k] - 1)
+            c = c * shape[k] + ik
+        out[i] = c
+    return out
+
+
+def sort_order(pos: np.ndarray, gid: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
+    """Permutation sorting points by (cell, gid), and the sorted cell indices."""
+    cells = cell_of(pos, grid.origin, grid.cell, grid.dims_array())
+    order = np.lexsort((gid, cells))
+    return order, cells[order]
+
+
+def cell_starts(sorted_cells: np.ndarray, ncells: int) -> np.ndarray:
+    """CSR offsets of each cell in a cell-sorted point array (length ncells + 1)."""
+    return np.searchsorted(sorted_cells, np.arange(ncells + 1)).astype(np.int64)
+
+
+@njit(cache=True, inline="always")
+def _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, out, at):
+    """Visit the candidate neighbours of point ``pa[i]``; write them from ``at`` if out given."""
+    cx = min(max(int(np.floor((pa[i, 0] - origin[0]) / cell)), 0), shape[0] - 1)
+    cy = min(max(int(np.floor((pa[i, 1] - origin[1]) / cell)), 0), shape[1] - 1)
+    cz = min(max(int(np.floor((pa[i, 2] - origin[2]) / cell)), 0), shape[2] - 1)
+    cnt = 0
+    for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
+        for iy in range(max(cy - 1, 0), min(cy + 2, shape[1])):
+            for iz in range(max(cz - 1, 0), min(cz + 2, shape[2])):
+                c = (ix * shape[1] + iy) * shape[2] + iz
+                for j in range(start_b[c], start_b[c + 1]):
+                    if exclude_self and j == i:
+                        continue
+                    dx = pa[i, 0] - pb[j, 0]
+                    dy = pa[i, 1] - pb[j, 1]
+                    dz = pa[i, 2] - pb[j, 2]
+                    if dx * dx + dy * dy + dz * dz < r2max:
+                        if at >= 0:
+                            out[at + cnt] = j
+                        cnt += 1
+    return cnt
+
+
+@njit(cache=True, parallel=True)
+def _count(pa, pb, start_b, origin, cell, shape, r2max, exclude_self):
+    n = pa.shape[0]
+    counts = np.empty(n, dtype=np.int64)
+    dummy = np.empty(0, dtype=np.int32)
+    for i in prange(n):
+        counts[i] = _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, dummy, -1)
+    return counts
+
+
+@njit(cache=True, parallel=True)
+def _fill(pa, pb, start_b, origin, cell, shape, r2max, exclude_self, starts, out):
+    for i in prange(pa.shape[0]):
+        _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, out, starts[i])
+
+
+def neighbour_lists(pa, pb, start_b, grid: Grid, radius: float, same: bool):
+    """CSR lists of the points of ``pb`` within ``radius`` of each point of ``pa``.
+
+    ``pb`` must be sorted by cell with offsets ``start_b``; ``same`` excludes i == j.
+    Returns (starts (n+1,) int64, indices int32).
+    """
+    args = (pa, pb, start_b, grid.origin, grid.cell, grid.dims_array(), radius * radius, same)
+    counts = _count(*args)
+    starts = np.zeros(len(pa) + 1, dtype=np.int64)
+    np.cumsum(counts, out=starts[1:])
+    out = np.empty(starts[-1], dtype=np.int32)
+    _fill(*args, starts, out)
+    return starts, out
+
+
+def brute_force_lists(pa, pb, radius: float, same: bool):
+    """Reference O(n m) search (tests only): sorted neighbour sets per point."""
+    d2 = np.sum((pa[:, None, :] - pb[None, :, :]) ** 2, axis=2)
+    mask = d2 < radius * radius
+    if same:
+        np.fill_diagonal(mask, False)
+    return [np.flatnonzero(row) for row in mask]

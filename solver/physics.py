@@ -1,0 +1,295 @@
+"""Riemann-SPH right-hand side, in phases: EOS -> gradients -> fluid-fluid -> fluid-wall -> body.
+
+All functions are pure numba kernels over arrays (no I/O, no MPI). Positions and
+velocities are (n, 3) in the tank frame; 2D runs keep x = 0. ``prm`` is a ``Params``
+named tuple; ``frame`` is the tank-frame kinematics array of ``FRAME_LAYOUT``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from solver.kernels import kernel_f, kernel_w
+from solver.riemann import limit, riemann
+
+#: frame[0:3] gravity in the tank frame, [3:6] pivot acceleration (tank axes),
+#: [6:9] angular velocity omega, [9:12] angular acceleration, [12:15] pivot position
+FRAME_LAYOUT = ("g", "a_pivot", "omega", "domega", "pivot")
+
+
+class Params(NamedTuple):
+    dims: int
+    kernel: int
+    riemann: int
+    limiter: int
+    h: float
+    alpha: float  # kernel normalisation [1/m^d]
+    c0: float
+    rho0: float
+    mu: float
+    smag: float  # rho0 (Cs dr)^2, eq. (7) [kg/m]
+    kvisc: float  # K = 2 (n + 2), eq. (7)
+
+
+@njit(cache=True, parallel=True)
+def eos(vol, mass, rho0, c0, rho, p):
+    """rho = m / V and p = c0^2 (rho - rho0), eq. (2) and (6)."""
+    for i in prange(vol.shape[0]):
+        rho[i] = mass[i] / vol[i]
+        p[i] = c0 * c0 * (rho[i] - rho0)
+
+
+@njit(cache=True, inline="always")
+def _inverse_sym3(a00, a01, a02, a11, a12, a22, dims):
+    """Inverse of a symmetric 3x3 matrix; identity when it is near-singular (free surface)."""
+    if dims == 2:
+        a00, a01, a02 = 1.0, 0.0, 0.0
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det < 0.05:
+        return 1.0, 0.0, 0.0, 1.0, 0.0, 1.0
+    inv = 1.0 / det
+    return (c00 * inv, c01 * inv, c02 * inv, (a00 * a22 - a02 * a02) * inv,
+            (a01 * a02 - a00 * a12) * inv, (a00 * a11 - a01 * a01) * inv)
+
+
+@njit(cache=True, parallel=True)
+def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
+    """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7)."""
+    r2max = 4.0 * prm.h * prm.h
+    for i in prange(pos.shape[0]):
+        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+        bp0 = bp1 = bp2 = 0.0
+        bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
+        for k in range(nstart[i], nstart[i + 1]):
+            j = nlist[k]
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            dz = pos[j, 2] - pos[i, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= r2max:
+                continue
+            # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
+            f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
+            gx, gy, gz = f * dx, f * dy, f * dz
+            m00 += dx * gx
+            m01 += dx * gy
+            m02 += dx * gz
+            m11 += dy * gy
+            m12 += dy * gz
+            m22 += dz * gz
+            dp = p[j] - p[i]
+            bp0 += dp * gx
+            bp1 += dp * gy
+            bp2 += dp * gz
+            du = vel[j, 0] - vel[i, 0]
+            bx0 += du * gx
+            bx1 += du * gy
+            bx2 += du * gz
+            du = vel[j, 1] - vel[i, 1]
+            by0 += du * gx
+            by1 += du * gy
+            by2 += du * gz
+            du = vel[j, 2] - vel[i, 2]
+            bz0 += du * gx
+            bz1 += du * gy
+            bz2 += du * gz
+        l00, l01, l02, l11, l12, l22 = _inverse_sym3(m00, m01, m02, m11, m12, m22, prm.dims)
+        gradp[i, 0] = l00 * bp0 + l01 * bp1 + l02 * bp2
+        gradp[i, 1] = l01 * bp0 + l11 * bp1 + l12 * bp2
+        gradp[i, 2] = l02 * bp0 + l12 * bp1 + l22 * bp2
+        gradu[i, 0] = l00 * bx0 + l01 * bx1 + l02 * bx2
+        gradu[i, 1] = l01 * bx0 + l11 * bx1 + l12 * bx2
+        gradu[i, 2] = l02 * bx0 + l12 * bx1 + l22 * bx2
+        gradu[i, 3] = l00 * by0 + l01 * by1 + l02 * by2
+        gradu[i, 4] = l01 * by0 + l11 * by1 + l12 * by2
+        gradu[i, 5] = l02 * by0 + l12 * by1 + l22 * by2
+        gradu[i, 6] = l00 * bz0 + l01 * bz1 + l02 * bz2
+        gradu[i, 7] = l01 * bz0 + l11 * bz1 + l12 * bz2
+        gradu[i, 8] = l02 * bz0 + l12 * bz1 + l22 * bz2
+        # ||D|| = sqrt(2 D:D), D = (grad u + grad u^T) / 2
+        dd = 0.0
+        for a in range(3):
+            for c in range(3):
+                s = 0.5 * (gradu[i, 3 * a + c] + gradu[i, 3 * c + a])
+                dd += s * s
+        mut[i] = prm.smag * math.sqrt(2.0 * dd)
+
+
+@njit(cache=True, inline="always")
+def muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
+    """MUSCL left/right states at the pair midpoint: (pL, uL, pR, uR) along e."""
+    dpc = p[j] - p[i]
+    pl = p[i] + 0.5 * limit(lim, gradp[i, 0] * dx + gradp[i, 1] * dy + gradp[i, 2] * dz, dpc)
+    pr = p[j] - 0.5 * limit(lim, gradp[j, 0] * dx + gradp[j, 1] * dy + gradp[j, 2] * dz, dpc)
+    ui = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
+    uj = vel[j, 0] * ex + vel[j, 1] * ey + vel[j, 2] * ez
+    gi = gj = 0.0  # e^T (grad u) d for i and j
+    for a in range(3):
+        ea = ex if a == 0 else (ey if a == 1 else ez)
+        gi += ea * (gradu[i, 3 * a] * dx + gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
+        gj += ea * (gradu[j, 3 * a] * dx + gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
+    duc = uj - ui
+    ul = ui + 0.5 * limit(lim, gi, duc)
+    ur = uj - 0.5 * limit(lim, gj, duc)
+    return pl, ul, pr, ur, ui
+
+
+@njit(cache=True, inline="always")
+def viscous_pair(i, j, dx, dy, dz, r2, vel, mut, mu):
+    """(mu + mu_ij^T) pi_ij of eq. (7), with pi_ij = u_ij . r_ij / |r_ij|^2."""
+    a, b = mut[i], mut[j]
+    mij = mu + (2.0 * a * b / (a + b) if a + b > 0.0 else 0.0)
+    pij = -((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy + (vel[i, 2] - vel[j, 2]) * dz) / r2
+    return mij * pij
+
+
+@njit(cache=True, parallel=True)
+def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nlist, prm, dudt, dvdt):
+    """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt."""
+    r2max = 4.0 * prm.h * prm.h
+    for i in prange(pos.shape[0]):
+        ax = ay = az = 0.0
+        dv = 0.0
+        for k in range(nstart[i], nstart[i + 1]):
+            j = nlist[k]
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            dz = pos[j, 2] - pos[i, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= r2max or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            ex, ey, ez = dx / r, dy / r, dz / r
+            # |grad_i W| V_j; grad_i W = gw e
+            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * vol[j]
+            pl, ul, pr, ur, ui = muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, prm.limiter)
+            pe, ue = riemann(prm.riemann, pl, ul, rho[i], pr, ur, rho[j], prm.c0)
+            # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j
+            visc = prm.kvisc * viscous_pair(i, j, dx, dy, dz, r2, vel, mut, prm.mu)
+            s = -2.0 * pe + visc
+            ax += s * gw * ex
+            ay += s * gw * ey
+            az += s * gw * ez
+            dv += (ue - ui) * gw
+        inv_rho = 1.0 / rho[i]
+        dudt[i, 0] = ax * inv_rho
+        dudt[i, 1] = ay * inv_rho
+        dudt[i, 2] = az * inv_rho
+        dvdt[i] = 2.0 * vol[i] * dv
+
+
+@njit(cache=True, inline="always")
+def frame_force(frame, x, y, z, vx, vy, vz, coriolis):
+    """Body force per unit mass in the tank frame: gravity and fictitious forces.
+
+    f = g - a_pivot - domega x s - omega x (omega x s) - 2 omega x u,  s = r - pivot.
+    """
+    sx, sy, sz = x - frame[12], y - frame[13], z - frame[14]
+    wx, wy, wz = frame[6], frame[7], frame[8]
+    ax_, ay_, az_ = frame[9], frame[10], frame[11]
+    # omega x s
+    cx, cy, cz = wy * sz - wz * sy, wz * sx - wx * sz, wx * sy - wy * sx
+    fx = frame[0] - frame[3] - (ay_ * sz - az_ * sy) - (wy * cz - wz * cy)
+    fy = frame[1] - frame[4] - (az_ * sx - ax_ * sz) - (wz * cx - wx * cz)
+    fz = frame[2] - frame[5] - (ax_ * sy - ay_ * sx) - (wx * cy - wy * cx)
+    if coriolis:
+        fx -= 2.0 * (wy * vz - wz * vy)
+        fy -= 2.0 * (wz * vx - wx * vz)
+        fz -= 2.0 * (wx * vy - wy * vx)
+    return fx, fy, fz
+
+
+@njit(cache=True, parallel=True)
+def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, frame, dudt, dvdt):
+    """Fluid-wall interactions with fixed boundary particles (free slip).
+
+    The wall state mirrors particle i about the wall plane of the boundary particle
+    (inward normal n): u_R = u_i - 2 (u_i.n) n, so only the wall-normal velocity makes a
+    jump (free slip; the wall is at rest in the tank frame), and both sides carry the quasi-static
+    pressure of the midpoint, p_i + rho_i f.(r_w - r_i)/2, so that a still tank keeps its
+    hydrostatic pressure up to the wall while an approaching particle meets the acoustic
+    impedance rho c0 u. The wall flux is always the acoustic solver: impermeability needs
+    its normal-velocity jump, whatever the fluid-fluid solver. The reconstruction is first
+    order; there is no wall shear.
+    """
+    r2max = 4.0 * prm.h * prm.h
+    for i in prange(pos.shape[0]):
+        fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
+        ax = ay = az = 0.0
+        dv = 0.0
+        for k in range(wstart[i], wstart[i + 1]):
+            w = wlist[k]
+            dx = wpos[w, 0] - pos[i, 0]
+            dy = wpos[w, 1] - pos[i, 1]
+            dz = wpos[w, 2] - pos[i, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= r2max:
+                continue
+            r = math.sqrt(r2)
+            ex, ey, ez = dx / r, dy / r, dz / r
+            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
+            ul = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
+            un = vel[i, 0] * wnrm[w, 0] + vel[i, 1] * wnrm[w, 1] + vel[i, 2] * wnrm[w, 2]
+            ur = ul - 2.0 * un * (wnrm[w, 0] * ex + wnrm[w, 1] * ey + wnrm[w, 2] * ez)
+            pm = p[i] + 0.5 * rho[i] * (fx * dx + fy * dy + fz * dz)
+            pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
+            ax -= 2.0 * pe * gw * ex
+            ay -= 2.0 * pe * gw * ey
+            az -= 2.0 * pe * gw * ez
+            dv += (ue - ul) * gw
+        inv_rho = 1.0 / rho[i]
+        dudt[i, 0] += ax * inv_rho
+        dudt[i, 1] += ay * inv_rho
+        dudt[i, 2] += az * inv_rho
+        dvdt[i] += 2.0 * vol[i] * dv
+
+
+@njit(cache=True, parallel=True)
+def body_forces(pos, vel, frame, dims, dudt):
+    """Adds gravity and the fictitious forces of the imposed motion."""
+    for i in prange(pos.shape[0]):
+        fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], vel[i, 0], vel[i, 1], vel[i, 2], True)
+        if dims == 3:
+            dudt[i, 0] += fx
+        dudt[i, 1] += fy
+        dudt[i, 2] += fz
+
+
+@njit(cache=True, parallel=True)
+def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, prm, frame, wet, out):
+    """Pressure at wall points from the fluid: sum_j (p_j + rho_j f.(r_k - r_j)) W V_j / sum W V_j.
+
+    A point whose kernel sum is below ``wet`` (fraction of a half support) reads 0 (dry).
+    ``start`` are the cell offsets of the (cell-sorted) fluid arrays at the last rebuild.
+    """
+    r2max = 4.0 * prm.h * prm.h
+    for k in prange(points.shape[0]):
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        cx = min(max(int(np.floor((px - grid_origin[0]) / cell)), 0), shape[0] - 1)
+        cy = min(max(int(np.floor((py - grid_origin[1]) / cell)), 0), shape[1] - 1)
+        cz = min(max(int(np.floor((pz - grid_origin[2]) / cell)), 0), shape[2] - 1)
+        sw = 0.0
+        sp = 0.0
+        for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
+            for iy in range(max(cy - 1, 0), min(cy + 2, shape[1])):
+                for iz in range(max(cz - 1, 0), min(cz + 2, shape[2])):
+                    c = (ix * shape[1] + iy) * shape[2] + iz
+                    for j in range(start[c], start[c + 1]):
+                        dx = px - pos[j, 0]
+                        dy = py - pos[j, 1]
+                        dz = pz - pos[j, 2]
+                        r2 = dx * dx + dy * dy + dz * dz
+                        if r2 >= r2max:
+                            continue
+                        wv = kernel_w(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha) * vol[j]
+                        fx, fy, fz = frame_force(frame, pos[j, 0], pos[j, 1], pos[j, 2], 0.0, 0.0, 0.0, False)
+                        sw += wv
+                        sp += wv * (p[j] + rho[j] * (fx * dx + fy * dy + fz * dz))
+        out[k] = sp / sw if sw >= 0.5 * wet and sw > 0.0 else 0.0

@@ -1,0 +1,226 @@
+"""The single-rank Riemann-SPH simulation: state, neighbour lists, RK4 step, probes.
+
+A step reads: (rebuild neighbour lists if the skin is used up) -> 4 x [EOS -> gradients ->
+fluid-fluid -> fluid-wall -> body forces -> stage update] -> probes and diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver import physics
+from solver.case import Case
+from solver.diagnostics import reduce_state
+from solver.geometry import wall_particles
+from solver.initial import Particles, initial_particles
+from solver.integrator import RK4_NEXT, RK4_WEIGHTS, rk_stage
+from solver.kernels import kernel_norm
+from solver.motion import ROTATIONS, frame_kinematics, motion_from_case
+from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
+from solver.neighbours import Grid, cell_starts, neighbour_lists, sort_order
+
+
+class Diverged(RuntimeError):
+    """The run left the range where its results mean anything; the message says why."""
+
+
+@dataclass
+class Diagnostics:
+    step: int
+    time: float
+    volume: float  # sum V [m^d]
+    mass: float  # sum m [kg (3D) or kg/m (2D)]
+    kinetic: float  # [J or J/m]
+    potential: float  # m g z in the tank frame [J or J/m]
+    max_mach: float  # max |u| / c0 [-]
+    max_drho: float  # max |rho / rho0 - 1| [-]
+    outside: int  # fluid particles outside the tank
+
+
+@dataclass
+class PhaseTimes:
+    seconds: dict = field(default_factory=lambda: dict.fromkeys(
+        ("neighbours", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "probes", "diagnostics"), 0.0))
+
+    def add(self, name: str, t0: float) -> float:
+        t1 = time.perf_counter()
+        self.seconds[name] += t1 - t0
+        return t1
+
+
+def make_params(case: Case) -> physics.Params:
+    r = case.resolution
+    k = KERNELS[r.kernel]
+    return physics.Params(
+        dims=case.dims, kernel=k, riemann=RIEMANN_SOLVERS[r.riemann], limiter=LIMITERS[r.limiter],
+        h=case.h, alpha=kernel_norm(k, case.dims, case.h), c0=case.fluid.c0, rho0=case.fluid.rho0,
+        mu=case.fluid.mu, smag=case.fluid.rho0 * (case.fluid.Cs * case.dr) ** 2, kvisc=2.0 * (case.dims + 2),
+    )
+
+
+class Simulation:
+    """One rank's particles and the RK4 time stepping of eq. (6)."""
+
+    def __init__(self, case: Case, particles: Particles | None = None):
+        self.case = case
+        self.tank = case.tank_geometry()
+        self.prm = make_params(case)
+        self.dt = case.dt
+        self.motion = motion_from_case(case)
+        self.pivot = np.array(case.motion.pivot, dtype=np.float64)
+        self.p = particles if particles is not None else initial_particles(case, self.tank)
+        self.step = 0
+        self.t = 0.0
+        self.times = PhaseTimes()
+        self.rebuilds = 0
+        support = 2.0 * case.h
+        self.radius = support + case.resolution.skin * case.h
+        lo, hi = self.tank.bounds()
+        self.grid = Grid.covering(lo - support, hi + support, self.radius, case.dims)
+        wall, wnrm = wall_particles(self.tank, case.dr, support + 0.5 * case.dr)
+        worder, wcells = sort_order(wall, np.arange(len(wall)), self.grid)
+        self.wall_pos = np.ascontiguousarray(wall[worder])
+        self.wall_nrm = np.ascontiguousarray(wnrm[worder])
+        self.wall_vol = np.full(len(wall), case.dr**case.dims)
+        self.wall_start = cell_starts(wcells, self.grid.ncells)
+        self.probe_pos = np.array([[0.0] * (3 - case.dims) + list(pr.position) for pr in case.probes]).reshape(-1, 3)
+        self._alloc()
+        self.rebuild()
+
+    # ---- storage ------------------------------------------------------------
+    def _alloc(self) -> None:
+        n = len(self.p)
+        z3 = lambda: np.zeros((n, 3))  # noqa: E731
+        self.rho, self.pres, self.mut = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.gradp, self.gradu = z3(), np.zeros((n, 9))
+        self.dudt, self.dvdt = z3(), np.zeros(n)
+        self.pos_s, self.vel_s, self.vol_s = z3(), z3(), np.zeros(n)
+        self.acc_pos, self.acc_vel, self.acc_vol = z3(), z3(), np.zeros(n)
+
+    @property
+    def n(self) -> int:
+        return len(self.p)
+
+    # ---- neighbours ---------------------------------------------------------
+    def rebuild(self) -> None:
+        """Sort particles by (cell, gid) and rebuild the fluid and wall Verlet lists."""
+        t0 = time.perf_counter()
+        order, cells = sort_order(self.p.pos, self.p.gid, self.grid)
+        self.p.permute(order)
+        self.ref = self.p.pos.copy()
+        self.cell_start = cell_starts(cells, self.grid.ncells)
+        self.ff_start, self.ff_list = neighbour_lists(self.p.pos, self.p.pos, self.cell_start, self.grid, self.radius, True)
+        self.fw_start, self.fw_list = neighbour_lists(self.p.pos, self.wall_pos, self.wall_start, self.grid, self.radius, False)
+        self.rebuilds += 1
+        self.times.add("neighbours", t0)
+
+    def _needs_rebuild(self, umax: float) -> bool:
+        skin = self.radius - 2.0 * self.case.h
+        disp = float(np.sqrt(np.max(np.sum((self.p.pos - self.ref) ** 2, axis=1)))) if self.n else 0.0
+        return 2.0 * (disp + 1.5 * umax * self.dt) >= skin
+
+    # ---- right-hand side ----------------------------------------------------
+    def frame(self, t: float) -> np.ndarray:
+        q, dq, ddq = self.motion(t)
+        return frame_kinematics(q, dq, ddq, self.case.fluid.g, self.pivot)
+
+    def rhs(self, pos, vel, vol, t: float) -> None:
+        """du/dt and dV/dt of eq. (6) at state (pos, vel, vol) into self.dudt, self.dvdt."""
+        prm, tm = self.prm, self.times
+        frame = self.frame(t)
+        t0 = time.perf_counter()
+        physics.eos(vol, self.p.mass, prm.rho0, prm.c0, self.rho, self.pres)
+        t0 = tm.add("eos", t0)
+        physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_list, prm, self.gradp, self.gradu, self.mut)
+        t0 = tm.add("gradients", t0)
+        physics.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
+                             self.ff_start, self.ff_list, prm, self.dudt, self.dvdt)
+        t0 = tm.add("fluid_fluid", t0)
+        physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.wall_pos, self.wall_nrm, self.wall_vol,
+                            self.fw_start, self.fw_list, prm, frame, self.dudt, self.dvdt)
+        t0 = tm.add("fluid_wall", t0)
+        physics.body_forces(pos, vel, frame, prm.dims, self.dudt)
+        tm.add("body", t0)
+
+    def advance(self, umax: float = 0.0) -> None:
+        """One RK4 step of dt."""
+        if self._needs_rebuild(umax):
+            self.rebuild()
+        p, dt = self.p, self.dt
+        self.pos_s[:] = p.pos
+        self.vel_s[:] = p.vel
+        self.vol_s[:] = p.vol
+        self.acc_pos[:] = p.pos
+        self.acc_vel[:] = p.vel
+        self.acc_vol[:] = p.vol
+        t_stage = (0.0, 0.5, 0.5, 1.0)
+        for s in range(4):
+            self.rhs(self.pos_s, self.vel_s, self.vol_s, self.t + t_stage[s] * dt)
+            t0 = time.perf_counter()
+            rk_stage(p.pos, p.vel, p.vol, self.pos_s, self.vel_s, self.vol_s, self.dudt, self.dvdt,
+                     self.acc_pos, self.acc_vel, self.acc_vol, RK4_WEIGHTS[s], RK4_NEXT[s], dt)
+            self.times.add("update", t0)
+        p.pos, self.acc_pos = self.acc_pos, p.pos
+        p.vel, self.acc_vel = self.acc_vel, p.vel
+        p.vol, self.acc_vol = self.acc_vol, p.vol
+        self.step += 1
+        self.t = self.step * dt
+
+    # ---- outputs ------------------------------------------------------------
+    def pressures(self) -> np.ndarray:
+        """Particle pressures of the current state [Pa]."""
+        physics.eos(self.p.vol, self.p.mass, self.prm.rho0, self.prm.c0, self.rho, self.pres)
+        return self.pres
+
+    def probe_pressures(self) -> np.ndarray:
+        """Pressure at each probe [Pa]; 0 where the probe is dry."""
+        t0 = time.perf_counter()
+        out = np.zeros(len(self.probe_pos))
+        if len(out):
+            self.pressures()
+            physics.shepard_pressure(self.probe_pos, self.p.pos, self.p.vol, self.rho, self.pres, self.cell_start,
+                                     self.grid.origin, self.grid.cell, self.grid.dims_array(), self.prm,
+                                     self.frame(self.t), self.case.limits.probe_wet_fraction, out)
+        self.times.add("probes", t0)
+        return out
+
+    def motion_sample(self) -> np.ndarray:
+        """DOFs at the current time: translations [m], rotations [deg] (simulated scale)."""
+        q = self.motion(self.t)[0].copy()
+        q[list(ROTATIONS)] = np.degrees(q[list(ROTATIONS)])
+        return q
+
+    def diagnostics(self) -> Diagnostics:
+        t0 = time.perf_counter()
+        p = self.p
+        sv, ke, mz, umax, dmax, nout, nbad = reduce_state(p.pos, p.vel, p.vol, p.mass, self.prm.rho0,
+                                                          self.tank.normals, self.tank.offsets)
+        self.times.add("diagnostics", t0)
+        if nbad:
+            raise Diverged(f"{nbad} particle(s) with non-finite state at step {self.step} (t = {self.t:.6g} s)")
+        d = Diagnostics(self.step, self.t, sv, float(p.mass.sum()), ke, self.case.fluid.g * mz,
+                        umax / self.prm.c0, dmax, int(nout))
+        if nout:
+            raise Diverged(f"{nout} particle(s) escaped the tank at step {self.step} (t = {self.t:.6g} s)")
+        if dmax > self.case.limits.max_drho:
+            raise Diverged(f"max |drho/rho| = {dmax:.3g} passed limits.max_drho = {self.case.limits.max_drho:g} "
+                           f"at step {self.step} (t = {self.t:.6g} s)")
+        return d
+
+    def mean_neighbours(self) -> float:
+        """Mean number of fluid + wall neighbours inside the support 2h."""
+        p = self.p
+        r2 = 4.0 * self.case.h**2
+        i = np.repeat(np.arange(self.n), np.diff(self.ff_start))
+        nf = np.count_nonzero(np.sum((p.pos[i] - p.pos[self.ff_list]) ** 2, axis=1) < r2)
+        i = np.repeat(np.arange(self.n), np.diff(self.fw_start))
+        nw = np.count_nonzero(np.sum((p.pos[i] - self.wall_pos[self.fw_list]) ** 2, axis=1) < r2)
+        return (nf + nw) / max(self.n, 1)
+
+
+def total_steps(case: Case) -> int:
+    return int(math.ceil(case.time.t_end / case.dt - 1e-9))

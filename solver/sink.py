@@ -1,0 +1,191 @@
+"""The narrow interface through which the run loop hands out everything it produces.
+
+Implementations: ``HDF5Sink`` (probes.h5 and snapshot files), ``Collector`` (tests), and
+later the Zenoh publisher in ``services/``. The solver never imports zenoh, mcap or rerun.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import h5py
+import numpy as np
+
+#: probes.h5 layout version
+PROBES_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class RunMeta:
+    """What every consumer needs to interpret the streams of one run."""
+
+    case: dict  # the resolved case (Case.resolved_dict())
+    case_hash: str
+    dims: int
+    particles: int
+    dt: float  # [s]
+    probe_names: list[str]
+    probe_positions: np.ndarray  # (P, 3) tank frame [m]
+    probe_normals: np.ndarray  # (P, 3)
+    epoch: int = 0  # restart epoch
+
+
+@dataclass(frozen=True)
+class ProbeBatch:
+    """Probe samples of consecutive sampled steps (simulated scale, SI)."""
+
+    epoch: int
+    step: np.ndarray  # (n,) int64
+    time: np.ndarray  # (n,) [s]
+    pressure: np.ndarray  # (n, P) [Pa]
+    motion: np.ndarray  # (n, 6) surge, sway, heave [m], roll, pitch, yaw [deg]
+
+    @property
+    def first_step(self) -> int:
+        return int(self.step[0])
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    epoch: int
+    step: int
+    time: float  # [s]
+    gid: np.ndarray  # (n,) int64
+    pos: np.ndarray  # (n, 3) [m]
+    vel: np.ndarray  # (n, 3) [m/s]
+    pressure: np.ndarray  # (n,) [Pa]
+    vol: np.ndarray  # (n,) [m^d]
+
+
+@dataclass(frozen=True)
+class Status:
+    state: str
+    step: int
+    time: float  # [s]
+    dt: float  # [s]
+    t_end: float  # [s]
+    steps_per_s: float
+    eta_s: float
+    particles: int
+    ranks: int
+    cpu_efficiency_us: float
+    max_mach: float
+    max_drho: float
+    volume_drift: float
+    imbalance: float = 0.0
+    last_checkpoint: int | None = None
+    extra: dict = field(default_factory=dict)
+
+
+class Sink(Protocol):
+    def on_start(self, meta: RunMeta) -> None: ...
+    def on_probes(self, batch: ProbeBatch) -> None: ...
+    def on_snapshot(self, snap: Snapshot) -> None: ...
+    def on_status(self, status: Status) -> None: ...
+    def on_finish(self, summary: dict) -> None: ...
+
+
+class Collector:
+    """Keeps everything in memory (tests)."""
+
+    def __init__(self) -> None:
+        self.meta: RunMeta | None = None
+        self.batches: list[ProbeBatch] = []
+        self.snapshots: list[Snapshot] = []
+        self.statuses: list[Status] = []
+        self.summary: dict | None = None
+
+    def on_start(self, meta: RunMeta) -> None:
+        self.meta = meta
+
+    def on_probes(self, batch: ProbeBatch) -> None:
+        self.batches.append(batch)
+
+    def on_snapshot(self, snap: Snapshot) -> None:
+        self.snapshots.append(snap)
+
+    def on_status(self, status: Status) -> None:
+        self.statuses.append(status)
+
+    def on_finish(self, summary: dict) -> None:
+        self.summary = summary
+
+    def pressure(self) -> np.ndarray:
+        return np.concatenate([b.pressure for b in self.batches]) if self.batches else np.zeros((0, 0))
+
+    def times(self) -> np.ndarray:
+        return np.concatenate([b.time for b in self.batches]) if self.batches else np.zeros(0)
+
+
+class HDF5Sink:
+    """Writes ``probes.h5`` (appended per batch, flushed) and ``snapshots/snapshot_<step>.h5``."""
+
+    def __init__(self, out_dir: Path):
+        self.dir = Path(out_dir)
+        self.file: h5py.File | None = None
+
+    def on_start(self, meta: RunMeta) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / "snapshots").mkdir(exist_ok=True)
+        case = meta.case
+        nprobe = len(meta.probe_names)
+        f = h5py.File(self.dir / "probes.h5", "w")
+        f.create_dataset("step", (0,), maxshape=(None,), dtype="i8", chunks=(4096,))
+        f.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(4096,))
+        f.create_dataset("pressure", (0, nprobe), maxshape=(None, nprobe if nprobe else None), dtype="f8",
+                         chunks=(4096, max(nprobe, 1)))
+        f.create_dataset("motion", (0, 6), maxshape=(None, 6), dtype="f8", chunks=(4096, 6))
+        f.attrs.update({
+            "format": PROBES_FORMAT,
+            "probe_names": np.array(meta.probe_names, dtype=h5py.string_dtype()),
+            "probe_positions": meta.probe_positions,
+            "probe_normals": meta.probe_normals,
+            "rho0": case["fluid"]["rho0"],
+            "g": case["fluid"]["g"],
+            "c0": case["fluid"]["c0"],
+            "fill_height": _fill_height(case),
+            "warmup": case["time"]["warmup"],
+            "report_scale": case["output"]["report_scale"],
+            "dims": meta.dims,
+            "dt": meta.dt,
+            "case_hash": meta.case_hash,
+            "scale": "simulated",
+            "units": "step [-], time [s], pressure [Pa], motion [m, m, m, deg, deg, deg]",
+        })
+        f["time"].attrs["unit"] = "s"
+        f["pressure"].attrs["unit"] = "Pa"
+        f.flush()
+        self.file = f
+
+    def on_probes(self, batch: ProbeBatch) -> None:
+        f = self.file
+        n0 = f["step"].shape[0]
+        n1 = n0 + len(batch.step)
+        for name, data in (("step", batch.step), ("time", batch.time), ("pressure", batch.pressure), ("motion", batch.motion)):
+            f[name].resize(n1, axis=0)
+            f[name][n0:n1] = data
+        f.flush()
+
+    def on_snapshot(self, snap: Snapshot) -> None:
+        path = self.dir / "snapshots" / f"snapshot_{snap.step:010d}.h5"
+        tmp = path.with_suffix(".h5.tmp")
+        with h5py.File(tmp, "w") as f:
+            for name in ("gid", "pos", "vel", "pressure", "vol"):
+                f.create_dataset(name, data=getattr(snap, name))
+            f.attrs.update({"step": snap.step, "time": snap.time, "epoch": snap.epoch, "scale": "simulated"})
+        tmp.replace(path)
+
+    def on_status(self, status: Status) -> None:
+        pass
+
+    def on_finish(self, summary: dict) -> None:
+        if self.file is not None:
+            self.file.close()
+            self.file = None
+
+
+def _fill_height(case: dict) -> float:
+    w = case["water"]
+    return float(w["H"]) if w["kind"] == "fill" else float(w["z"][1] - w["z"][0])

@@ -1,0 +1,69 @@
+"""`slosh run` end to end: outputs, run.json, divergence, the sink seam."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from solver.library import builtin_names, load_case
+from solver.run import Runner
+from solver.sink import Collector
+from tests.conftest import slosh
+
+RUN_KEYS = {"case", "case_hash", "code_version", "dims", "particles", "steps", "simulated_time_s", "wall_time_s",
+            "threads", "ranks", "cpu_efficiency_us", "volume_drift", "max_mach", "max_drho", "state", "reason"}
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_every_builtin_case_runs_and_writes_its_outputs(tmp_path, name):
+    """Each built-in case (shortened to 20 steps here; full runs are in the note) writes
+    probes.h5, run.json and snapshots."""
+    case = load_case(name)
+    steps = 20
+    r = slosh("run", name, "--out", str(tmp_path), "--quiet", "--set", f"time.t_end={steps * case.dt:.12g}")
+    assert r.returncode == 0, r.stderr
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert RUN_KEYS <= run.keys() and run["state"] == "completed" and run["steps"] == steps
+    with h5py.File(tmp_path / "probes.h5") as f:
+        assert f["pressure"].shape == (steps + 1, len(case.probes))
+        assert np.array_equal(f["step"][()], np.arange(steps + 1))
+        assert f["motion"].shape == (steps + 1, 6)
+        assert [n for n in f.attrs["probe_names"]] == [p.name for p in case.probes]
+        for key in ("rho0", "g", "c0", "fill_height", "warmup", "report_scale", "probe_positions", "probe_normals"):
+            assert key in f.attrs
+    snaps = sorted((tmp_path / "snapshots").glob("snapshot_*.h5"))
+    assert len(snaps) >= 2
+    with h5py.File(snaps[-1]) as f:
+        assert f["pos"].shape == (run["particles"], 3) and np.array_equal(f["gid"][()], np.arange(run["particles"]))
+
+
+def test_probe_sampling_interval_and_collector_sink():
+    case = load_case("sloshing-2d", ["time.t_end=0.05", "output.probe_every=5"])
+    col = Collector()
+    summary = Runner(case, [col], progress=False).run()
+    steps = np.concatenate([b.step for b in col.batches])
+    assert steps[0] == 0 and np.all(np.diff(steps[:-1]) == 5) and steps[-1] == summary["steps"]
+    assert col.meta.probe_names == [p.name for p in case.probes]
+    assert col.summary["state"] == "completed" and col.statuses[-1].state == "completed"
+
+
+def test_divergence_stops_with_a_clear_message(tmp_path):
+    """A compressibility limit the run must pass: state failed, reason named, exit code 3."""
+    r = slosh("run", "dam-break-2d", "--out", str(tmp_path), "--quiet", "--set", "limits.max_drho=0.002")
+    assert r.returncode == 3
+    assert "max |drho/rho|" in r.stderr and "limits.max_drho" in r.stderr
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["state"] == "failed" and "limits.max_drho" in run["reason"]
+    with h5py.File(tmp_path / "probes.h5") as f:  # what was computed is kept and readable
+        assert f["step"].shape[0] >= 1
+
+
+def test_solver_never_imports_zenoh_mcap_or_rerun():
+    code = ("import sys, solver.run, solver.cli, solver.bench, solver.library;"
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('zenoh', 'mcap', 'rerun')];"
+            "print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
