@@ -215,7 +215,8 @@ def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, fra
     jump (free slip; the wall is at rest in the tank frame), and both sides carry the quasi-static
     pressure of the midpoint, p_i + rho_i f.(r_w - r_i)/2, so that a still tank keeps its
     hydrostatic pressure up to the wall while an approaching particle meets the acoustic
-    impedance rho c0 u. The wall flux is always the acoustic solver: impermeability needs
+    impedance rho c0 u. Water separates from a wall instead of sticking to it, so the wall
+    pressure is clipped at zero. The wall flux is always the acoustic solver: impermeability needs
     its normal-velocity jump, whatever the fluid-fluid solver. The reconstruction is first
     order; there is no wall shear.
     """
@@ -240,6 +241,7 @@ def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, fra
             ur = ul - 2.0 * un * (wnrm[w, 0] * ex + wnrm[w, 1] * ey + wnrm[w, 2] * ez)
             pm = p[i] + 0.5 * rho[i] * (fx * dx + fy * dy + fz * dz)
             pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
+            pe = max(pe, 0.0)  # a wall pushes but never holds water in tension
             ax -= 2.0 * pe * gw * ex
             ay -= 2.0 * pe * gw * ey
             az -= 2.0 * pe * gw * ez
@@ -293,3 +295,29 @@ def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, 
                         sw += wv
                         sp += wv * (p[j] + rho[j] * (fx * dx + fy * dy + fz * dz))
         out[k] = sp / sw if sw >= 0.5 * wet and sw > 0.0 else 0.0
+
+
+@njit(cache=True, parallel=True)
+def enforce_walls(pos, vel, normals, offsets, margin):
+    """Last-resort impermeability: a particle closer than ``margin`` to a wall plane is put
+    back at ``margin`` and loses its wall-ward normal velocity (free slip).
+
+    The Riemann wall holds the pressure but has no positional restoring force, so a particle
+    squeezed into a corner can creep onto a wall; this keeps every particle inside. Returns
+    the number of particles corrected (reported, never hidden).
+    """
+    count = 0
+    for i in prange(pos.shape[0]):
+        moved = 0
+        for k in range(normals.shape[0]):
+            s = normals[k, 0] * pos[i, 0] + normals[k, 1] * pos[i, 1] + normals[k, 2] * pos[i, 2] - offsets[k]
+            if s < margin:
+                for a in range(3):
+                    pos[i, a] += (margin - s) * normals[k, a]
+                un = vel[i, 0] * normals[k, 0] + vel[i, 1] * normals[k, 1] + vel[i, 2] * normals[k, 2]
+                if un < 0.0:
+                    for a in range(3):
+                        vel[i, a] -= un * normals[k, a]
+                moved = 1
+        count += moved
+    return count

@@ -79,6 +79,7 @@ class Runner:
         self.n_steps = case.n_steps
         self.v0 = float(self.sim.p.vol.sum())
         self._buf: list[tuple] = []
+        self.last = None  # latest Diagnostics
 
     # ---- outputs ------------------------------------------------------------
     def meta(self) -> RunMeta:
@@ -138,7 +139,7 @@ class Runner:
         try:
             while s.step < self.n_steps:
                 s.advance(umax)
-                d = s.diagnostics()
+                d = self.last = s.diagnostics()
                 umax = d.max_mach * c.fluid.c0
                 self.max_mach = max(self.max_mach, d.max_mach)
                 self.max_drho = max(self.max_drho, d.max_drho)
@@ -194,6 +195,9 @@ class Runner:
             "max_mach": self.max_mach,
             "max_drho": self.max_drho,
             "neighbour_rebuilds": s.rebuilds,
+            "wall_corrections": s.wall_corrections,
+            "kinetic_energy_J": self.last.kinetic if self.last else 0.0,
+            "potential_energy_J": self.last.potential if self.last else 0.0,
             "phase_seconds": dict(s.times.seconds),
             "state": state.value,
             "reason": reason,

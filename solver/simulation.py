@@ -24,6 +24,10 @@ from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
 from solver.neighbours import Grid, cell_starts, neighbour_lists, sort_order
 
 
+#: closest approach of a particle to a wall plane [dr]
+WALL_MARGIN = 0.05
+
+
 class Diverged(RuntimeError):
     """The run left the range where its results mean anything; the message says why."""
 
@@ -77,6 +81,7 @@ class Simulation:
         self.t = 0.0
         self.times = PhaseTimes()
         self.rebuilds = 0
+        self.wall_corrections = 0  # particles put back inside by physics.enforce_walls
         support = 2.0 * case.h
         self.radius = support + case.resolution.skin * case.h
         lo, hi = self.tank.bounds()
@@ -167,6 +172,8 @@ class Simulation:
         p.pos, self.acc_pos = self.acc_pos, p.pos
         p.vel, self.acc_vel = self.acc_vel, p.vel
         p.vol, self.acc_vol = self.acc_vol, p.vol
+        self.wall_corrections += physics.enforce_walls(p.pos, p.vel, self.tank.normals, self.tank.offsets,
+                                                       WALL_MARGIN * self.case.dr)
         self.step += 1
         self.t = self.step * dt
 
