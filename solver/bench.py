@@ -4,7 +4,8 @@ Figures (printed as a table and as JSON on the last line):
 - CPU-efficiency (paper, Table 1): wall time per iteration x cores / particles [us];
 - ns per neighbour pair per force evaluation: wall time per RHS evaluation x cores /
   (particles x mean neighbours within 2h, fluid and wall) [ns];
-- per-phase breakdown [us per particle per step, core time];
+- per-phase breakdown [us per particle per step, core time], and the cost of one
+  neighbour-list rebuild (timed separately: the bench's gentle sway seldom needs one);
 - memory: (peak RSS - RSS after JIT warm-up) / particles [KB] (the target applies at N >= 500k).
 """
 
@@ -69,16 +70,18 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20) -> dict:
+def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20, h_over_dr: float | None = None) -> dict:
+    """Time ``steps`` steps; h/dr defaults to the paper's 3D 1.05, and 1.5 in 2D."""
+    h_over_dr = h_over_dr or (1.05 if dims == 3 else 1.5)
     # JIT warm-up on a tiny case so the memory figure excludes compilation
-    tiny = Simulation(build_case(bench_case(dims, 2000)))
+    tiny = Simulation(build_case(bench_case(dims, 2000, h_over_dr)))
     for _ in range(2):
         tiny.advance(0.1)
         tiny.diagnostics()
         tiny.probe_pressures()
     del tiny
     rss0 = _rss_bytes()
-    sim = Simulation(build_case(bench_case(dims, particles)))
+    sim = Simulation(build_case(bench_case(dims, particles, h_over_dr)))
     umax = 0.0
     sim.advance(umax)  # first step outside the timing
     for key in sim.times.seconds:
@@ -89,6 +92,10 @@ def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20) -> dict:
         umax = sim.diagnostics().max_mach * sim.prm.c0
         sim.probe_pressures()
     wall = time.perf_counter() - t0
+    phases = {k: v / steps * numba.get_num_threads() / sim.n * 1e6 for k, v in sim.times.seconds.items()}
+    t1 = time.perf_counter()
+    sim.rebuild()  # a gentle bench flow rarely rebuilds; violent sloshing does every few steps
+    rebuild = time.perf_counter() - t1
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     threads = numba.get_num_threads()
     n = sim.n
@@ -100,8 +107,9 @@ def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20) -> dict:
         "cpu_efficiency_us": per_step * threads / n * 1e6,
         "ns_per_pair": per_step / 4 * threads / (n * nbr) * 1e9,
         "steps_per_s": 1.0 / per_step,
-        "neighbour_rebuilds": sim.rebuilds - 1,
-        "phases_us_per_particle_step": {k: v / steps * threads / n * 1e6 for k, v in sim.times.seconds.items()},
+        "neighbour_rebuilds": sim.rebuilds - 2,
+        "rebuild_us_per_particle": rebuild * threads / n * 1e6,
+        "phases_us_per_particle_step": phases,
         "memory_kb_per_particle": (peak - rss0) / n / 1024,
         "memory_target_applies": n >= 500_000,
         "machine": f"{_cpu_model()}, {numba.config.NUMBA_NUM_THREADS} hardware threads",
@@ -118,6 +126,8 @@ def _print_table(r: dict) -> None:
     print(f"  CPU-efficiency       {r['cpu_efficiency_us']:8.2f} us  (wall/iteration x cores / particles)")
     print(f"  per pair and RHS     {r['ns_per_pair']:8.2f} ns")
     print(f"  steps per second     {r['steps_per_s']:8.2f}")
+    print(f"  neighbour rebuild    {r['rebuild_us_per_particle']:8.2f} us per particle per rebuild (core time; "
+          f"{r['neighbour_rebuilds']} in the timed steps)")
     print(f"  memory per particle  {r['memory_kb_per_particle']:8.3f} KB"
           + ("" if r["memory_target_applies"] else "  (target applies at N >= 500k)"))
     print("  phase                us per particle-step (core time)")

@@ -48,6 +48,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--particles", type=int, default=100_000)
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--threads", type=int)
+    p.add_argument("--h-over-dr", type=float, help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("warm-cache", help="compile and cache every numba kernel (run by make install)")
@@ -85,6 +86,7 @@ def print_summary(s: dict, out: Path) -> None:
         ("wall time [s]", f"{s['wall_time_s']:.1f}"), ("threads x ranks", f"{s['threads']} x {s['ranks']}"),
         ("CPU-efficiency [us]", f"{s['cpu_efficiency_us']:.2f}"), ("volume drift [-]", f"{s['volume_drift']:.2e}"),
         ("max Mach [-]", f"{s['max_mach']:.3f}"), ("max |drho/rho| [-]", f"{s['max_drho']:.4f}"),
+        ("wall corrections", s["wall_corrections"]),
         ("outputs", f"{out}/probes.h5, {out}/run.json, {out}/snapshots/"),
     ]
     w = max(len(k) for k, _ in rows)
@@ -124,7 +126,7 @@ def cmd_bench(args) -> int:
     from solver.bench import run_bench
 
     _threads(args.threads)
-    run_bench(dims=args.dims, particles=args.particles, steps=args.steps)
+    run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr)
     return 0
 
 

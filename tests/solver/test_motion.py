@@ -94,3 +94,25 @@ def test_history_too_short(tmp_path):
     rows = [[t * 0.1, 0, 0, 0, 0, 0, 0] for t in range(5)]
     with pytest.raises(MotionError, match="the run needs 0 .. 1 s"):
         motion_from_case(csv_case(tmp_path, rows))
+
+
+def test_hdf5_motion_file(tmp_path):
+    import h5py
+
+    ts = np.linspace(0, 2, 81)
+    path = tmp_path / "m.h5"
+    with h5py.File(path, "w") as f:
+        f["t"] = ts
+        for name in ("surge", "heave", "roll", "pitch", "yaw"):
+            f[name] = np.zeros_like(ts)
+        f["sway"] = 0.01 * np.sin(3 * ts)
+        f.attrs["scale"] = "model"
+    case = build_case({"dims": 2, "tank": {"breadth": 1.0, "height": 0.6}, "water": {"H": 0.3},
+                       "resolution": {"H_over_dr": 10}, "time": {"t_end": 1.0},
+                       "motion": {"kind": "file", "path": str(path)}})
+    q = motion_from_case(case)(0.7)[0]
+    assert q[1] == pytest.approx(0.01 * math.sin(2.1), abs=1e-6)
+    with h5py.File(path, "a") as f:
+        del f["yaw"]
+    with pytest.raises(MotionError, match="lacks the column"):
+        motion_from_case(case)

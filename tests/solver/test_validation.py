@@ -1,6 +1,7 @@
 """Physics validation against analytical results and published data (tolerances stated)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,10 @@ from solver.simulation import Simulation
 from tests.solver.helpers import run_steps
 
 
-def test_dam_break_front_against_martin_moyce(reference_dir):
+DATA = Path(__file__).parent / "data"
+
+
+def test_dam_break_front_against_martin_moyce():
     """Surge front Z = x/a vs T = t sqrt(2g/a) against Martin & Moyce (1952) Table 2, up to T = 2.5:
     RMS relative error of Z within 10%, at a/dr = 20 (a = 1 m, h/dr = 1.5, c0 = 45 m/s).
 
@@ -21,7 +25,8 @@ def test_dam_break_front_against_martin_moyce(reference_dir):
     to the inviscid solution, which runs ahead of the measured one (as inviscid BEM results
     do); see the issue note.
     """
-    ref = np.loadtxt(reference_dir / "martin-moyce-1952-front.csv", delimiter=",", skiprows=2)
+    # a copy of shared/reference/martin-moyce-1952-front.csv (its first line gives the source)
+    ref = np.loadtxt(DATA / "martin-moyce-1952-front.csv", delimiter=",", skiprows=2)
     ref = ref[ref[:, 0] <= 2.5]
     case = load_case("dam-break-2d", ["resolution.H_over_dr=40", "time.t_end=0.57"])
     a, g, dr = 1.0, case.fluid.g, case.dr
