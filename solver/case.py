@@ -19,6 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from solver.geometry import TankGeometry, make_tank
+from solver.layout import LayoutError, layout_probes
 from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
 
 DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
@@ -127,13 +128,43 @@ class FileMotion(_Model):
     time_offset: float = Field(0.0, ge=0, description="history time (converted to the simulated scale) at t = 0 [s]")
 
 
-Motion = Annotated[Union[NoMotion, HarmonicMotion, FileMotion], Field(discriminator="kind")]
+class Rao(_Model):
+    gain: float = Field(0.0, description="static gain [m/m] (translations) or [deg/m] (rotations), simulated scale")
+    period: float = Field(0.0, ge=0, description="natural period of the second-order response, 0 = flat [s]")
+    damping: float = Field(0.1, gt=0, description="damping ratio [-]")
+    phase: float = Field(0.0, description="phase relative to the wave [deg]")
+
+
+class SeaStateMotion(_Model):
+    kind: Literal["seastate"] = "seastate"
+    pivot: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="(x, y, z) in the tank frame [m]")
+    hs: float = Field(..., gt=0, description="significant wave height [m]")
+    tz: float = Field(..., gt=0, description="zero-crossing period [s]")
+    heading: float = Field(90.0, description="wave heading, 90 = beam seas [deg]")
+    seed: int = Field(1, ge=0, description="seed of the random phases (same seed, same history)")
+    rao: dict[Literal["surge", "sway", "heave", "roll", "pitch", "yaw"], Rao] = Field(
+        default_factory=dict, description="second-order RAO per DOF (missing DOFs do not move)")
+    rao_table: str | None = Field(None, description="CSV omega,<dof>_amp,<dof>_phase,... instead of rao")
+    sample_dt: float = Field(0.01, gt=0, description="sampling of the synthesized history [s]")
+    record: float = Field(..., gt=0, description="length of the synthesized record; fixes the frequency grid, so "
+                          "the history does not depend on t_end [s]")
+    time_offset: float = Field(0.0, ge=0, description="history time at t = 0 (start inside the record) [s]")
+    amplify: float = Field(1.0, gt=0, description="factor on every DOF (quick cases) [-]")
+
+
+Motion = Annotated[Union[NoMotion, HarmonicMotion, FileMotion, SeaStateMotion], Field(discriminator="kind")]
 
 
 class Probe(_Model):
     name: str = Field(..., min_length=1)
     position: list[float] = Field(..., description="point on a wall: (y, z) in 2D, (x, y, z) in 3D [m]")
     normal: list[float] = Field(..., description="inward wall normal, same components as position [-]")
+
+
+class ProbeLayout(_Model):
+    path: str = Field(..., description="probe layout CSV (name,x,y,z,nx,ny,nz), see solver/layout.py")
+    scale: Literal["model", "ship"] | None = Field(None, description="scale of the file; overrides its '# scale =' line")
+    section_x: float | None = Field(None, description="2D only: the section x whose probes are kept [m]")
 
 
 class Output(_Model):
@@ -149,6 +180,9 @@ class Limits(_Model):
     probe_wet_fraction: float = Field(
         0.2, gt=0, lt=1, description="kernel-sum fraction under which a probe reads dry (0 Pa) [-]"
     )
+    U_impact: float | None = Field(
+        None, gt=0, description="impact velocity for the water-hammer limit rho c0 U (Table 3); "
+        "default sqrt(g H) [m/s]")
 
 
 class Case(_Model):
@@ -162,6 +196,7 @@ class Case(_Model):
     time: Time = Field(default_factory=Time)
     motion: Motion = Field(default_factory=NoMotion)
     probes: list[Probe] = Field(default_factory=list)
+    probe_layout: ProbeLayout | None = Field(None, description="probes read from a layout file (added to probes)")
     output: Output = Field(default_factory=Output)
     limits: Limits = Field(default_factory=Limits)
 
@@ -257,7 +292,7 @@ def format_validation_error(err: ValidationError) -> str:
     """One line per problem, each starting with the dotted field path."""
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("box", "polygon", "fill", "column", "none", "harmonic", "file")))
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("box", "polygon", "fill", "column", "none", "harmonic", "file", "seastate")))
         msg = e["msg"].removeprefix("Value error, ")
         lines.append(f"{loc}: {msg}" if loc else msg)
     return "\n".join(lines)
@@ -277,8 +312,24 @@ def build_case(data: dict, *, base_dir: Path | None = None) -> Case:
         case = Case.model_validate(data)
     except ValidationError as err:
         raise CaseError(format_validation_error(err)) from None
-    if isinstance(case.motion, FileMotion) and base_dir is not None:
-        p = Path(case.motion.path)
-        if not p.is_absolute():
-            case.motion.path = str((base_dir / p).resolve())
+    if isinstance(case.motion, FileMotion):
+        case.motion.path = _resolve(case.motion.path, base_dir)
+    if isinstance(case.motion, SeaStateMotion) and case.motion.rao_table is not None:
+        case.motion.rao_table = _resolve(case.motion.rao_table, base_dir)
+    if case.probe_layout is not None:
+        lay = case.probe_layout
+        try:
+            extra = layout_probes(Path(_resolve(lay.path, base_dir)), dims=case.dims, lam=case.output.report_scale,
+                                  scale=lay.scale, section_x=lay.section_x)
+        except LayoutError as err:
+            raise CaseError(str(err)) from None
+        data = case.resolved_dict()
+        data["probes"] = data["probes"] + extra
+        data["probe_layout"] = None  # now explicit: the resolved case stands alone
+        return build_case(data, base_dir=base_dir)
     return case
+
+
+def _resolve(path: str, base_dir: Path | None) -> str:
+    p = Path(path)
+    return str((base_dir / p).resolve()) if base_dir is not None and not p.is_absolute() else path

@@ -13,9 +13,12 @@ from pathlib import Path
 
 import numba
 
+from solver import compressibility
 from solver.case import CaseError
+from solver.estimate import estimate, format_estimate
 from solver.library import builtin_description, builtin_names, case_to_toml, load_case
 from solver.motion import MotionError
+from solver.motion_cli import add_command as add_motion_command
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
@@ -29,6 +32,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="output directory (default: the case's output.dir)")
     p.add_argument("--threads", type=int, help="numba threads (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--dry-run", action="store_true", help="print particles, dt, steps, CPU cost and disk; run nothing")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("cases", help="list the built-in cases")
@@ -51,6 +55,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--h-over-dr", type=float, help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
     p.set_defaults(func=cmd_bench)
 
+    add_motion_command(sub)
+
     p = sub.add_parser("warm-cache", help="compile and cache every numba kernel (run by make install)")
     p.set_defaults(func=cmd_warm_cache)
 
@@ -66,6 +72,11 @@ def cmd_run(args) -> int:
     _threads(args.threads)
     try:
         case = load_case(args.case, args.overrides)
+        if (msg := compressibility.warning(case)) is not None:
+            print(msg, file=sys.stderr)
+        if args.dry_run:
+            print(format_estimate(estimate(case)))
+            return 0
         out = args.out or Path(case.output.dir)
         summary = run_case(case, out, progress=not args.quiet)
     except (CaseError, MotionError) as err:

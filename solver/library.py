@@ -49,8 +49,20 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return data
 
 
-def read_case_data(name_or_path: str) -> tuple[dict, Path | None]:
-    """The raw mapping of a case file or built-in case, and the directory it is relative to."""
+def deep_merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``: tables merge key by key, anything else replaces."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_case_data(name_or_path: str, _seen: tuple = ()) -> tuple[dict, Path | None]:
+    """The raw mapping of a case file or built-in case, and the directory it is relative to.
+
+    A top-level ``extends = "NAME"`` starts from another case (built-in name or a path
+    relative to this file) and overrides it table by table.
+    """
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
@@ -61,9 +73,19 @@ def read_case_data(name_or_path: str) -> tuple[dict, Path | None]:
     else:
         raise CaseError(f"{name_or_path}: neither a case file nor a built-in case ({', '.join(builtin_names())})")
     try:
-        return tomllib.loads(src), base
+        data = tomllib.loads(src)
     except tomllib.TOMLDecodeError as err:
         raise CaseError(f"{name_or_path}: malformed TOML: {err}") from None
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data, base
+    if not isinstance(parent, str):
+        raise CaseError(f"{name_or_path}: extends must be a case name or path")
+    if parent in _seen:
+        raise CaseError(f"{name_or_path}: extends loops back to {parent}")
+    target = parent if (CASES_DIR / f"{parent}.toml").is_file() else str(base / parent)
+    pdata, _ = read_case_data(target, _seen + (parent,))
+    return deep_merge(pdata, data), base
 
 
 def load_case(name_or_path: str, overrides: list[str] | None = None) -> Case:

@@ -15,7 +15,8 @@ import h5py
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from solver.case import DOFS, Case, FileMotion, HarmonicMotion
+from solver.case import DOFS, Case, FileMotion, HarmonicMotion, SeaStateMotion
+from solver.seastate import synthesize
 from solver.scaling import Froude
 
 ROTATIONS = (3, 4, 5)
@@ -74,10 +75,31 @@ def motion_from_case(case: Case) -> Motion:
                 f"motion.path: the history covers t = {t[0]:.6g} .. {t[-1]:.6g} s after time_offset, "
                 f"the run needs 0 .. {case.time.t_end:.6g} s (simulated scale)"
             )
-        if case.dims == 2:
-            q[:, [0, 4, 5]] = 0.0  # a (y, z) section moves in sway, heave and roll only
-        return Motion(spline=CubicSpline(t, q, axis=0), t_max=float(t[-1]))
+        return _spline_motion(case, t, q)
+    if isinstance(m, SeaStateMotion):
+        t, q = seastate_history(m, case.time.t_end)
+        return _spline_motion(case, t - m.time_offset, q)
     return Motion()
+
+
+def seastate_history(m: SeaStateMotion, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+    """The synthesized record: time [s], DOFs [m, rad]; it must cover time_offset + t_end."""
+    if m.time_offset + t_end > m.record:
+        raise MotionError(f"motion.record: the record ({m.record:g} s) is shorter than time_offset + t_end "
+                          f"({m.time_offset + t_end:g} s)")
+    raos = {dof: (r.gain, r.period, r.damping, r.phase) for dof, r in m.rao.items()}
+    table = Path(m.rao_table) if m.rao_table else None
+    t, _, q = synthesize(m.hs, m.tz, m.heading, m.seed, m.record, m.sample_dt, raos, table)
+    q = q * m.amplify
+    q[:, 3:] = np.radians(q[:, 3:])
+    return t, q
+
+
+def _spline_motion(case: Case, t: np.ndarray, q: np.ndarray) -> Motion:
+    if case.dims == 2:
+        q = q.copy()
+        q[:, [0, 4, 5]] = 0.0  # a (y, z) section moves in sway, heave and roll only
+    return Motion(spline=CubicSpline(t, q, axis=0), t_max=float(t[-1]))
 
 
 def _read_csv_header(path: Path) -> dict:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from solver import __version__
+from solver import __version__, compressibility
 from solver.case import Case
 from solver.scaling import Froude
 from solver.simulation import Diverged, Simulation
@@ -88,7 +88,9 @@ class Runner:
         pos = self.sim.probe_pos
         nrm = np.array([[0.0] * (3 - c.dims) + list(p.normal) for p in c.probes]).reshape(-1, 3)
         nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-        return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, self.sim.n, self.sim.dt, names, pos, nrm, self.epoch)
+        lim = compressibility.limits(c)
+        return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, self.sim.n, self.sim.dt, names, pos, nrm, self.epoch,
+                       {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
 
     def _emit(self, name: str, obj) -> None:
         for s in self.sinks:
@@ -199,6 +201,7 @@ class Runner:
             "kinetic_energy_J": self.last.kinetic if self.last else 0.0,
             "potential_energy_J": self.last.potential if self.last else 0.0,
             "phase_seconds": dict(s.times.seconds),
+            "limits": compressibility.limits(c).as_dict(fr.lam),
             "state": state.value,
             "reason": reason,
         }

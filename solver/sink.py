@@ -30,6 +30,7 @@ class RunMeta:
     probe_positions: np.ndarray  # (P, 3) tank frame [m]
     probe_normals: np.ndarray  # (P, 3)
     epoch: int = 0  # restart epoch
+    limits: dict = field(default_factory=dict)  # p_reliable, p_hammer, p_cap [Pa, simulated scale]
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,7 @@ class HDF5Sink:
             "case_hash": meta.case_hash,
             "scale": "simulated",
             "units": "step [-], time [s], pressure [Pa], motion [m, m, m, deg, deg, deg]",
+            **{f"limit_{k}": v for k, v in meta.limits.items()},
         })
         f["time"].attrs["unit"] = "s"
         f["pressure"].attrs["unit"] = "Pa"

@@ -8,7 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
+from solver.case import build_case
 from solver.library import builtin_names, load_case
+from solver.motion import motion_from_case
 from solver.run import Runner
 from solver.sink import Collector
 from tests.conftest import slosh
@@ -17,7 +19,11 @@ RUN_KEYS = {"case", "case_hash", "code_version", "dims", "particles", "steps", "
             "threads", "ranks", "cpu_efficiency_us", "volume_drift", "max_mach", "max_drho", "state", "reason"}
 
 
-@pytest.mark.parametrize("name", builtin_names())
+#: the full-resolution LNG presets (360k-490k particles) are checked by --dry-run, not run here
+SMALL = [n for n in builtin_names() if n not in ("lng-one-row", "lng-sw", "lng-iw", "lng-dw")]
+
+
+@pytest.mark.parametrize("name", SMALL)
 def test_every_builtin_case_runs_and_writes_its_outputs(tmp_path, name):
     """Each built-in case (shortened to 20 steps here; full runs are in the note) writes
     probes.h5, run.json and snapshots."""
@@ -67,3 +73,25 @@ def test_solver_never_imports_zenoh_mcap_or_rerun():
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
+    r = slosh("run", "lng-iw", "--dry-run", "--out", str(tmp_path / "o"))
+    assert r.returncode == 0
+    for key in ("particles", "steps", "CPU cost (est.)", "core-days", "disk: probes.h5", "paper, Table 2", "bar ship"):
+        assert key in r.stdout
+    assert not (tmp_path / "o").exists()
+
+
+def test_motion_command_writes_history_stats_and_plot(tmp_path):
+    out = tmp_path / "dw.csv"
+    r = slosh("motion", "lng-dw", "--out", str(out), "--set", "motion.record=200")
+    assert r.returncode == 0, r.stderr
+    assert "heave" in r.stdout and "ship scale" in r.stdout
+    assert out.with_suffix(".png").stat().st_size > 10_000
+    # the written file is a valid motion file for a case at the same scale
+    case = build_case({"dims": 2, "tank": {"breadth": 1.0, "height": 0.6}, "water": {"H": 0.3},
+                       "resolution": {"H_over_dr": 10}, "time": {"t_end": 1.0}, "output": {"report_scale": 50.0},
+                       "motion": {"kind": "file", "path": str(out)}})
+    q = motion_from_case(case)(0.5)[0]
+    assert q.shape == (6,) and np.any(q != 0)

@@ -1,0 +1,70 @@
+"""``slosh run --dry-run``: particles, dt, steps, CPU cost and disk of a case, without running."""
+
+from __future__ import annotations
+
+from solver.case import Case
+from solver.compressibility import limits
+from solver.initial import initial_particles
+from solver.scaling import Froude
+
+#: CPU-efficiency [us] measured by `slosh bench` on this project's reference machine kind
+#: (2 cores, Intel Xeon, numba threads, 2026-12-12): 3D at h/dr 1.05, 2D at h/dr 1.5.
+#: The cost scales with the neighbour count, (h/dr)^dims.
+MEASURED_EFFICIENCY_US = {3: (7.5, 1.05), 2: (5.6, 1.5)}
+
+#: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
+PAPER_TABLE2 = {
+    "lng-sw": (370_000, 0.817, 14.0, 269),
+    "lng-iw": (400_000, 0.933, 12.6, 122),
+    "lng-dw": (480_000, 1.10, 10.7, 156),
+}
+
+SNAPSHOT_BYTES_PER_PARTICLE = 8 + 24 + 24 + 8 + 8  # gid, pos, vel, pressure, vol
+
+
+def estimate(case: Case) -> dict:
+    n = len(initial_particles(case, case.tank_geometry()))
+    eff0, hod0 = MEASURED_EFFICIENCY_US[case.dims]
+    eff = eff0 * (case.resolution.h_over_dr / hod0) ** case.dims
+    steps = case.n_steps
+    fr = Froude(case.output.report_scale)
+    samples = steps // case.output.probe_every + 1
+    probe_bytes = samples * (16 + 8 * len(case.probes) + 48)
+    snaps = (int(case.time.t_end / case.output.snapshot_every) if case.output.snapshot_every > 0 else 0) + 2
+    return {
+        "case": case.name, "dims": case.dims, "particles": n, "dt_s": case.dt, "dt_ship_ms": case.dt * fr.time * 1e3,
+        "steps": steps, "cpu_efficiency_us": eff, "cpu_core_days": eff * 1e-6 * n * steps / 86400,
+        "probes_h5_bytes": probe_bytes, "snapshots_bytes": snaps * n * SNAPSHOT_BYTES_PER_PARTICLE, "snapshots": snaps,
+        "limits": limits(case).as_dict(fr.lam), "paper": PAPER_TABLE2.get(case.name),
+    }
+
+
+def format_estimate(e: dict) -> str:
+    lim = e["limits"]
+    rows = [
+        ("case", e["case"]), ("particles", f"{e['particles']:,}"),
+        ("dt", f"{e['dt_s']:.4g} s simulated = {e['dt_ship_ms']:.4g} ms ship"),
+        ("steps", f"{e['steps']:,} ({e['steps'] / 1e6:.2f} M)"),
+        ("CPU-efficiency (est.)", f"{e['cpu_efficiency_us']:.2f} us (measured by slosh bench, scaled by (h/dr)^d)"),
+        ("CPU cost (est.)", f"{e['cpu_core_days']:.1f} core-days"),
+        ("disk: probes.h5", _bytes(e["probes_h5_bytes"])),
+        ("disk: snapshots", f"{_bytes(e['snapshots_bytes'])} in {e['snapshots']} files"),
+        ("c0 / eq. (3) bound", f"{lim['c0_ship']:.4g} / {lim['c0_min_ship']:.4g} m/s ship"
+                                + ("" if lim["c0_criterion_met"] else "  VIOLATED")),
+        ("P(drho/rho = 1%)", f"{lim['p_reliable_ship'] / 1e5:.3g} bar ship"),
+        ("water hammer rho c0 U", f"{lim['p_hammer_ship'] / 1e5:.3g} bar ship (U = {lim['u_impact_ship']:.3g} m/s ship)"),
+    ]
+    if e["paper"]:
+        n, dt, it, days = e["paper"]
+        rows.append(("paper, Table 2", f"{n:,} particles ({e['particles'] / n - 1:+.1%}), dt {dt} ms "
+                                       f"({e['dt_ship_ms'] / dt - 1:+.1%}), {it} M steps, {days} days on 60 cores"))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def _bytes(b: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if b < 1024 or unit == "TB":
+            return f"{b:.1f} {unit}"
+        b /= 1024
+    return ""

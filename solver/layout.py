@@ -1,0 +1,67 @@
+"""Probe layout files: the probes of a tank in a CSV a user can read and edit.
+
+Format: optional leading comment lines (``# scale = model|ship``, ``# lambda = 50``), then
+the header ``name,x,y,z,nx,ny,nz`` (position [m] and inward wall normal in the tank frame).
+Positions are converted to the simulated scale by Froude scaling; a 2D case keeps the
+probes that lie on its section x = ``section_x`` (simulated scale) as (y, z).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from solver.scaling import Froude
+
+COLUMNS = ("name", "x", "y", "z", "nx", "ny", "nz")
+
+
+class LayoutError(ValueError):
+    pass
+
+
+def read_layout(path: Path) -> tuple[dict, list[dict]]:
+    if not path.is_file():
+        raise LayoutError(f"probe_layout.path: no such file {path}")
+    meta, lines = {}, []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            if "=" in line:
+                k, v = line[1:].split("=", 1)
+                meta[k.strip().lower()] = v.strip().lower()
+        elif line.strip():
+            lines.append(line)
+    rows = list(csv.DictReader(lines))
+    if not rows or [c.strip() for c in rows[0].keys()] != list(COLUMNS):
+        raise LayoutError(f"probe_layout.path: {path.name} needs the header {','.join(COLUMNS)}")
+    probes = []
+    for n, r in enumerate(rows, start=2):
+        try:
+            vals = [float(r[c]) for c in COLUMNS[1:]]
+        except (TypeError, ValueError):
+            raise LayoutError(f"probe_layout.path: row {n} of {path.name} is not numeric") from None
+        probes.append({"name": r["name"].strip(), "pos": np.array(vals[:3]), "normal": np.array(vals[3:])})
+    return meta, probes
+
+
+def layout_probes(path: Path, *, dims: int, lam: float, scale: str | None, section_x: float | None) -> list[dict]:
+    """Case-model probe entries from a layout file, at the simulated scale."""
+    meta, probes = read_layout(path)
+    scale = scale or meta.get("scale") or "model"
+    if "lambda" in meta and abs(float(meta["lambda"]) - lam) > 1e-9 * lam:
+        raise LayoutError(f"probe_layout.path: {path.name} declares lambda = {meta['lambda']}, "
+                          f"the case has output.report_scale = {lam:g}")
+    factor = 1.0 / Froude(lam).length if scale == "ship" else 1.0
+    out = []
+    for p in probes:
+        pos = p["pos"] * factor
+        nrm = p["normal"] / np.linalg.norm(p["normal"])
+        if dims == 3:
+            out.append({"name": p["name"], "position": pos.tolist(), "normal": nrm.tolist()})
+        elif section_x is not None and abs(pos[0] - section_x) <= 1e-6 * max(abs(section_x), 1e-3) and abs(nrm[0]) < 1e-9:
+            out.append({"name": p["name"], "position": pos[1:].tolist(), "normal": nrm[1:].tolist()})
+    if dims == 2 and section_x is None:
+        raise LayoutError("probe_layout.section_x: a 2D case needs the section x to pick its probes")
+    return out
