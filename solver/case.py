@@ -123,7 +123,7 @@ class FileMotion(_Model):
     pivot: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="(x, y, z) in the tank frame [m]")
     path: str = Field(..., description="CSV (t,surge,sway,heave,roll,pitch,yaw) or HDF5 motion history")
     scale: Literal["model", "ship"] | None = Field(
-        None, description="scale of the file's values; overrides the file's '# scale =' line"
+        None, description="scale of the file's values; must agree with the file's '# scale =' line if it has one"
     )
     time_offset: float = Field(0.0, ge=0, description="history time (converted to the simulated scale) at t = 0 [s]")
 
@@ -149,7 +149,8 @@ class SeaStateMotion(_Model):
     record: float = Field(..., gt=0, description="length of the synthesized record; fixes the frequency grid, so "
                           "the history does not depend on t_end [s]")
     time_offset: float = Field(0.0, ge=0, description="history time at t = 0 (start inside the record) [s]")
-    amplify: float = Field(1.0, gt=0, description="factor on every DOF (quick cases) [-]")
+    amplify: dict[Literal["surge", "sway", "heave", "roll", "pitch", "yaw"], float] = Field(
+        default_factory=dict, description="factor per DOF on the history (quick cases), default 1 [-]")
 
 
 Motion = Annotated[Union[NoMotion, HarmonicMotion, FileMotion, SeaStateMotion], Field(discriminator="kind")]

@@ -90,9 +90,13 @@ def seastate_history(m: SeaStateMotion, t_end: float) -> tuple[np.ndarray, np.nd
     raos = {dof: (r.gain, r.period, r.damping, r.phase) for dof, r in m.rao.items()}
     table = Path(m.rao_table) if m.rao_table else None
     t, _, q = synthesize(m.hs, m.tz, m.heading, m.seed, m.record, m.sample_dt, raos, table)
-    q = q * m.amplify
+    q = q * amplification(m)
     q[:, 3:] = np.radians(q[:, 3:])
     return t, q
+
+
+def amplification(m: SeaStateMotion) -> np.ndarray:
+    return np.array([m.amplify.get(dof, 1.0) for dof in DOFS])
 
 
 def _spline_motion(case: Case, t: np.ndarray, q: np.ndarray) -> Motion:
@@ -139,6 +143,8 @@ def read_motion_file(path: Path, *, case: Case, declared: str | None = None) -> 
     if np.any(np.diff(t) <= 0):
         row = int(np.argmax(np.diff(t) <= 0))
         raise MotionError(f"motion.path: time is not strictly increasing at data row {row + 2} of {path.name}")
+    if declared and meta.get("scale") and declared != meta["scale"]:
+        raise MotionError(f"motion.scale: the case says {declared!r}, {path.name} declares scale = {meta['scale']}")
     scale = declared or meta.get("scale")
     lam_case = case.output.report_scale
     if "lambda" in meta:

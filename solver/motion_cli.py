@@ -9,7 +9,7 @@ import numpy as np
 
 from solver.case import CaseError, SeaStateMotion
 from solver.library import load_case
-from solver.motion import MotionError
+from solver.motion import MotionError, amplification
 from solver.scaling import Froude
 from solver.seastate import DOFS, statistics, synthesize, violent_window
 
@@ -44,7 +44,7 @@ def cmd_motion(args) -> int:
     except (MotionError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    q = q * m.amplify
+    q = q * amplification(m)
     lam = case.output.report_scale
     fr = Froude(lam)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -254,6 +254,27 @@ def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, fra
 
 
 @njit(cache=True, parallel=True)
+def wall_repulsion(pos, normals, offsets, reach, strength, dudt):
+    """Position-restoring wall term: a particle closer than ``reach`` to a wall plane gets
+    strength (1 - s/reach)^2 along the inward normal [m/s^2].
+
+    The Riemann wall carries the pressure but has no memory of position, so particles can
+    creep towards a wall (down a chamfer, into a corner). With reach = dr/2 a particle on
+    the initial lattice feels nothing; strength = c0^2/dr stops an approach at 0.1 c0
+    within about dr/4 while keeping dt = CFL h/c0 inside the stability limit of RK4.
+    """
+    for i in prange(pos.shape[0]):
+        for k in range(normals.shape[0]):
+            s = normals[k, 0] * pos[i, 0] + normals[k, 1] * pos[i, 1] + normals[k, 2] * pos[i, 2] - offsets[k]
+            if s < reach:
+                x = 1.0 - max(s, 0.0) / reach
+                a = strength * x * x
+                dudt[i, 0] += a * normals[k, 0]
+                dudt[i, 1] += a * normals[k, 1]
+                dudt[i, 2] += a * normals[k, 2]
+
+
+@njit(cache=True, parallel=True)
 def body_forces(pos, vel, frame, dims, dudt):
     """Adds gravity and the fictitious forces of the imposed motion."""
     for i in prange(pos.shape[0]):

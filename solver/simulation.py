@@ -148,6 +148,8 @@ class Simulation:
         physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.wall_pos, self.wall_nrm, self.wall_vol,
                             self.fw_start, self.fw_list, prm, frame, self.dudt, self.dvdt)
         t0 = tm.add("fluid_wall", t0)
+        physics.wall_repulsion(pos, self.tank.normals, self.tank.offsets, 0.5 * self.case.dr,
+                               prm.c0**2 / self.case.dr, self.dudt)
         physics.body_forces(pos, vel, frame, prm.dims, self.dudt)
         tm.add("body", t0)
 

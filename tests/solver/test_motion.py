@@ -116,3 +116,9 @@ def test_hdf5_motion_file(tmp_path):
         del f["yaw"]
     with pytest.raises(MotionError, match="lacks the column"):
         motion_from_case(case)
+
+
+def test_declared_scale_contradicting_the_case(tmp_path):
+    rows = [[t, 0, 0, 0, 0, 0, 0] for t in range(20)]
+    with pytest.raises(MotionError, match="the case says 'model', m.csv declares scale = ship"):
+        motion_from_case(csv_case(tmp_path, rows, comments="# scale = ship\n", scale="model"))
