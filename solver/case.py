@@ -174,6 +174,9 @@ class Output(_Model):
     snapshot_every: float = Field(0.0, ge=0, description="particle snapshot interval, 0 = start and end only [s]")
     status_every: float = Field(1.0, gt=0, description="status/diagnostics interval [s of wall time]")
     report_scale: float = Field(1.0, ge=1.0, description="Froude lambda from simulated to reported (ship) scale [-]")
+    checkpoint_every: int = Field(0, ge=0, description="checkpoint interval, 0 = none [steps]")
+    checkpoint_wall: float = Field(0.0, ge=0, description="checkpoint interval, 0 = none [s of wall time]")
+    checkpoint_keep: int = Field(3, ge=1, description="checkpoints kept [-]")
 
 
 class Limits(_Model):

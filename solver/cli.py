@@ -14,11 +14,14 @@ from pathlib import Path
 import numba
 
 from solver import compressibility
-from solver.case import CaseError
+from solver.bench import run_bench
+from solver.case import Case, CaseError
+from solver.checkpoint import CheckpointError
 from solver.estimate import estimate, format_estimate
 from solver.library import builtin_description, builtin_names, case_to_toml, load_case
 from solver.motion import MotionError
 from solver.motion_cli import add_command as add_motion_command
+from solver.run import Control, resume_run, run_case
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
@@ -34,6 +37,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="print particles, dt, steps, CPU cost and disk; run nothing")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
+    p.add_argument("dir", type=Path, help="the run's output directory")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="only time.t_end and output.* may change, e.g. --set time.t_end=3.0")
+    p.add_argument("--threads", type=int)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_resume)
 
     p = sub.add_parser("cases", help="list the built-in cases")
     p.set_defaults(func=cmd_cases)
@@ -67,8 +78,6 @@ def _threads(n: int | None) -> None:
 
 
 def cmd_run(args) -> int:
-    from solver.run import run_case
-
     _threads(args.threads)
     try:
         case = load_case(args.case, args.overrides)
@@ -78,15 +87,36 @@ def cmd_run(args) -> int:
             print(format_estimate(estimate(case)))
             return 0
         out = args.out or Path(case.output.dir)
-        summary = run_case(case, out, progress=not args.quiet)
+        control = Control()
+        control.install_signals()
+        summary = run_case(case, out, progress=not args.quiet, control=control)
     except (CaseError, MotionError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    return _finish(summary, out)
+
+
+def _finish(summary: dict, out: Path) -> int:
     print_summary(summary, out)
     if summary["state"] == "failed":
         print(f"error: run failed: {summary['reason']}", file=sys.stderr)
         return EXIT_FAILED
+    if summary["state"] == "paused":
+        print(f"paused at step {summary['steps']}; continue with: slosh resume {out}")
     return 0
+
+
+def cmd_resume(args) -> int:
+    _threads(args.threads)
+    control = Control()
+    control.install_signals()
+    try:
+        summary = resume_run(args.dir, args.overrides, progress=not args.quiet, control=control,
+                             log=lambda m: print(m, file=sys.stderr))
+    except (CaseError, MotionError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return _finish(summary, args.dir)
 
 
 def print_summary(s: dict, out: Path) -> None:
@@ -97,7 +127,8 @@ def print_summary(s: dict, out: Path) -> None:
         ("wall time [s]", f"{s['wall_time_s']:.1f}"), ("threads x ranks", f"{s['threads']} x {s['ranks']}"),
         ("CPU-efficiency [us]", f"{s['cpu_efficiency_us']:.2f}"), ("volume drift [-]", f"{s['volume_drift']:.2e}"),
         ("max Mach [-]", f"{s['max_mach']:.3f}"), ("max |drho/rho| [-]", f"{s['max_drho']:.4f}"),
-        ("wall corrections", s["wall_corrections"]),
+        ("wall corrections", s["wall_corrections"]), ("restart epoch", s["epoch"]),
+        ("last checkpoint [step]", s["last_checkpoint"]),
         ("outputs", f"{out}/probes.h5, {out}/run.json, {out}/snapshots/"),
     ]
     w = max(len(k) for k, _ in rows)
@@ -127,23 +158,17 @@ def cmd_case_show(args) -> int:
 
 
 def cmd_case_schema(args) -> int:
-    from solver.case import Case
-
     print(json.dumps(Case.model_json_schema(), indent=2))
     return 0
 
 
 def cmd_bench(args) -> int:
-    from solver.bench import run_bench
-
     _threads(args.threads)
     run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr)
     return 0
 
 
 def cmd_warm_cache(args) -> int:
-    from solver.run import run_case
-
     with tempfile.TemporaryDirectory() as tmp:
         for dims in (2, 3):
             case = load_case(f"hydrostatic-{dims}d", ["time.t_end=0.002", "resolution.H_over_dr=6"])

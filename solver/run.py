@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -16,8 +17,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from solver import __version__, compressibility
-from solver.case import Case
+from solver import __version__, checkpoint, compressibility
+from solver.case import Case, CaseError, build_case
+from solver.initial import Particles
+from solver.library import apply_overrides
 from solver.scaling import Froude
 from solver.simulation import Diverged, Simulation
 from solver.sink import HDF5Sink, ProbeBatch, RunMeta, Sink, Snapshot, Status
@@ -65,21 +68,65 @@ def _hms(s: float) -> str:
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
+class Control:
+    """Requests from outside the step loop, honoured at the end of a step.
+
+    Signals (installed by ``install_signals``): SIGUSR1 and SIGTERM pause (checkpoint and
+    exit ``paused``; SIGTERM is best effort, launchers may follow it with SIGKILL), SIGUSR2
+    writes a checkpoint and goes on, SIGINT stops (``cancelled``). The streaming issue wires
+    the Zenoh control messages to the same flags.
+    """
+
+    def __init__(self) -> None:
+        self.pause = False
+        self.stop = False
+        self.checkpoint = False
+
+    def install_signals(self) -> None:
+        signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "pause", True))
+        signal.signal(signal.SIGTERM, lambda *_: setattr(self, "pause", True))
+        signal.signal(signal.SIGUSR2, lambda *_: setattr(self, "checkpoint", True))
+        signal.signal(signal.SIGINT, lambda *_: setattr(self, "stop", True))
+
+
 class Runner:
     """Steps a Simulation to t_end, sampling probes, snapshots and status into sinks."""
 
-    def __init__(self, case: Case, sinks: list[Sink], *, progress: bool = True):
+    def __init__(self, case: Case, sinks: list[Sink], *, progress: bool = True, checkpoint_dir: Path | None = None,
+                 control: Control | None = None, resume: checkpoint.Checkpoint | None = None):
         self.case = case
         self.sinks = sinks
-        self.sim = Simulation(case)
         self.progress = Progress(progress)
-        self.epoch = 0
-        self.max_mach = 0.0
-        self.max_drho = 0.0
+        self.control = control or Control()
+        self.checkpoint_dir = checkpoint_dir
         self.n_steps = case.n_steps
-        self.v0 = float(self.sim.p.vol.sum())
         self._buf: list[tuple] = []
         self.last = None  # latest Diagnostics
+        self.last_checkpoint: int | None = None
+        if resume is None:
+            self.sim = Simulation(case)
+            self.epoch = 0
+            self.loop = {"umax": 0.0, "max_mach": 0.0, "max_drho": 0.0, "v0": float(self.sim.p.vol.sum()),
+                         "rebuilds": 0, "wall_corrections": 0}
+        else:
+            a = resume.arrays
+            parts = Particles(a["pos"].copy(), a["vel"].copy(), a["vol"].copy(), a["mass"].copy(), a["gid"].copy())
+            self.sim = Simulation(case, parts, ref=a["ref"])
+            self.sim.step, self.sim.t = resume.step, resume.time
+            self.epoch = resume.epoch + 1
+            self.loop = dict(resume.runner)
+            self.sim.rebuilds = self.loop["rebuilds"]
+            self.sim.wall_corrections = self.loop["wall_corrections"]
+            self.last_checkpoint = resume.step
+        self.start_step = self.sim.step
+
+    @property
+    def max_mach(self) -> float:
+        return self.loop["max_mach"]
+
+    @property
+    def max_drho(self) -> float:
+        return self.loop["max_drho"]
 
     # ---- outputs ------------------------------------------------------------
     def meta(self) -> RunMeta:
@@ -90,7 +137,8 @@ class Runner:
         nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
         lim = compressibility.limits(c)
         return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, self.sim.n, self.sim.dt, names, pos, nrm, self.epoch,
-                       {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
+                       {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap},
+                       resume_step=self.start_step if self.epoch else None)
 
     def _emit(self, name: str, obj) -> None:
         for s in self.sinks:
@@ -116,6 +164,19 @@ class Runner:
         self._emit("on_snapshot", Snapshot(self.epoch, s.step, s.t, s.p.gid[order].copy(), s.p.pos[order].copy(),
                                            s.p.vel[order].copy(), s.pressures()[order].copy(), s.p.vol[order].copy()))
 
+    def write_checkpoint(self) -> None:
+        """Flush the probe history, then write the state (the two stay consistent)."""
+        if self.checkpoint_dir is None:
+            return
+        self._flush_probes()
+        s = self.sim
+        self.loop["rebuilds"] = s.rebuilds
+        self.loop["wall_corrections"] = s.wall_corrections
+        arrays = {"pos": s.p.pos, "vel": s.p.vel, "vol": s.p.vol, "mass": s.p.mass, "gid": s.p.gid, "ref": s.ref}
+        ck = checkpoint.Checkpoint(s.step, s.t, self.epoch, arrays, dict(self.loop), self.case.resolved_dict())
+        checkpoint.write(self.checkpoint_dir, ck, keep=self.case.output.checkpoint_keep)
+        self.last_checkpoint = s.step
+
     def status(self, state: RunState, wall: float, steps_done: int) -> Status:
         s = self.sim
         rate = steps_done / wall if wall > 0 else 0.0
@@ -124,48 +185,65 @@ class Runner:
         eff = wall * cores / max(steps_done, 1) / s.n * 1e6 if steps_done else 0.0
         return Status(state.value, s.step, s.t, s.dt, self.case.time.t_end, rate,
                       left / rate if rate > 0 else math.inf, s.n, 1, eff, self.max_mach, self.max_drho,
-                      float(s.p.vol.sum()) / self.v0 - 1.0)
+                      float(s.p.vol.sum()) / self.loop["v0"] - 1.0, last_checkpoint=self.last_checkpoint)
 
     # ---- the loop -----------------------------------------------------------
+    def _checkpoint_due(self, wall_since: float) -> bool:
+        o = self.case.output
+        by_steps = o.checkpoint_every > 0 and self.sim.step % o.checkpoint_every == 0
+        return by_steps or (o.checkpoint_wall > 0 and wall_since >= o.checkpoint_wall) or self.control.checkpoint
+
     def run(self) -> dict:
-        c, s = self.case, self.sim
+        c, s, ctl = self.case, self.sim, self.control
         self._emit("on_start", self.meta())
         snap_every = c.output.snapshot_every
-        next_snap = snap_every if snap_every > 0 else math.inf
-        self._sample()
-        self._snapshot()
+        next_snap = (math.floor(s.t / snap_every + 1e-9) + 1) * snap_every if snap_every > 0 else math.inf
+        if self.epoch == 0:
+            self._sample()
+            self._snapshot()
         t_start = time.perf_counter()
-        last_status = t_start
+        last_status = last_ckpt = t_start
         state, reason = RunState.COMPLETED, None
-        umax = 0.0
         try:
             while s.step < self.n_steps:
-                s.advance(umax)
+                s.advance(self.loop["umax"])
                 d = self.last = s.diagnostics()
-                umax = d.max_mach * c.fluid.c0
-                self.max_mach = max(self.max_mach, d.max_mach)
-                self.max_drho = max(self.max_drho, d.max_drho)
+                self.loop["umax"] = d.max_mach * c.fluid.c0
+                self.loop["max_mach"] = max(self.max_mach, d.max_mach)
+                self.loop["max_drho"] = max(self.max_drho, d.max_drho)
                 if s.step % c.output.probe_every == 0:
                     self._sample()
                 if s.t >= next_snap - 1e-12 * snap_every:
                     self._snapshot()
                     next_snap += snap_every
                 now = time.perf_counter()
+                if ctl.stop:
+                    state, reason = RunState.CANCELLED, "stop requested"
+                    break
+                if ctl.pause:
+                    state, reason = RunState.PAUSED, "pause requested"
+                    break
+                if s.step < self.n_steps and self._checkpoint_due(now - last_ckpt):
+                    ctl.checkpoint = False
+                    self.write_checkpoint()
+                    last_ckpt = now
                 if now - last_status >= c.output.status_every:
                     last_status = now
-                    st = self.status(RunState.RUNNING, now - t_start, s.step)
+                    st = self.status(RunState.RUNNING, now - t_start, s.step - self.start_step)
                     self._emit("on_status", st)
                     self.progress.update(st)
         except Diverged as err:
             state, reason = RunState.FAILED, str(err)
         wall = time.perf_counter() - t_start
+        if state in (RunState.PAUSED, RunState.COMPLETED):
+            self.write_checkpoint()  # a completed run can be extended with `slosh resume --set time.t_end=...`
         self._flush_probes()
         if state is RunState.COMPLETED and s.step % c.output.probe_every != 0:
             self._sample()
             self._flush_probes()
         if state is RunState.COMPLETED:
             self._snapshot()
-        st = self.status(state, wall, s.step)
+        st = self.status(state, wall, s.step - self.start_step)
         self.progress.update(st, force=True)
         self.progress.close()
         self._emit("on_status", st)
@@ -191,6 +269,7 @@ class Runner:
             "wall_time_s": wall,
             "threads": numba.get_num_threads(),
             "ranks": 1,
+            "epoch": self.epoch,
             "cpu_efficiency_us": st.cpu_efficiency_us,
             "volume_drift": st.volume_drift,
             "mass_kg": float(s.p.mass.sum()),
@@ -201,6 +280,7 @@ class Runner:
             "kinetic_energy_J": self.last.kinetic if self.last else 0.0,
             "potential_energy_J": self.last.potential if self.last else 0.0,
             "phase_seconds": dict(s.times.seconds),
+            "last_checkpoint": self.last_checkpoint,
             "limits": compressibility.limits(c).as_dict(fr.lam),
             "state": state.value,
             "reason": reason,
@@ -221,13 +301,32 @@ def _json_default(o):
     return str(o)
 
 
-def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, progress: bool = True) -> dict:
-    """Run ``case`` writing probes.h5, snapshots/ and run.json to ``out``."""
-    runner = Runner(case, [HDF5Sink(out)] + list(extra_sinks or []), progress=progress)
+def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, progress: bool = True,
+             control: Control | None = None, resume: checkpoint.Checkpoint | None = None) -> dict:
+    """Run ``case`` (or continue it from ``resume``) writing probes.h5, snapshots/, checkpoints/, run.json."""
+    sink = HDF5Sink(out, resume_step=resume.step if resume else None)
+    runner = Runner(case, [sink] + list(extra_sinks or []), progress=progress, checkpoint_dir=out / "checkpoints",
+                    control=control, resume=resume)
     out.mkdir(parents=True, exist_ok=True)
     write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "state": RunState.RUNNING.value,
-                         "particles": runner.sim.n, "dims": case.dims})
+                         "particles": runner.sim.n, "dims": case.dims, "epoch": runner.epoch})
     summary = runner.run()
     write_run_json(out, summary)
     return summary
+
+
+#: what a resumed run may change: anything else would break the exact restart
+RESUMABLE = ("time.t_end", "output.")
+
+
+def resume_run(out: Path, overrides: list[str], *, progress: bool = True, control: Control | None = None,
+               log=print) -> dict:
+    """Continue the run in ``out`` from its newest valid checkpoint."""
+    bad = [o for o in overrides if not o.split("=", 1)[0].strip().startswith(RESUMABLE)]
+    if bad:
+        raise CaseError(f"--set {bad[0]}: a resumed run can only change time.t_end and output.*")
+    ck = checkpoint.newest_valid(out / "checkpoints", log=log)
+    case = build_case(apply_overrides(ck.case, overrides))
+    log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
+    return run_case(case, out, progress=progress, control=control, resume=ck)
 

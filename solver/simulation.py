@@ -69,7 +69,8 @@ def make_params(case: Case) -> physics.Params:
 class Simulation:
     """One rank's particles and the RK4 time stepping of eq. (6)."""
 
-    def __init__(self, case: Case, particles: Particles | None = None):
+    def __init__(self, case: Case, particles: Particles | None = None, ref: np.ndarray | None = None):
+        """``particles`` and ``ref`` (positions at the last rebuild) restore a checkpoint."""
         self.case = case
         self.tank = case.tank_geometry()
         self.prm = make_params(case)
@@ -94,7 +95,7 @@ class Simulation:
         self.wall_start = cell_starts(wcells, self.grid.ncells)
         self.probe_pos = np.array([[0.0] * (3 - case.dims) + list(pr.position) for pr in case.probes]).reshape(-1, 3)
         self._alloc()
-        self.rebuild()
+        self.rebuild(ref)
 
     # ---- storage ------------------------------------------------------------
     def _alloc(self) -> None:
@@ -111,15 +112,20 @@ class Simulation:
         return len(self.p)
 
     # ---- neighbours ---------------------------------------------------------
-    def rebuild(self) -> None:
-        """Sort particles by (cell, gid) and rebuild the fluid and wall Verlet lists."""
+    def rebuild(self, ref: np.ndarray | None = None) -> None:
+        """Sort particles by (cell, gid) and rebuild the fluid and wall Verlet lists.
+
+        The lists are built from ``ref`` when given (the positions of the rebuild a
+        checkpoint recorded), otherwise from the current positions.
+        """
         t0 = time.perf_counter()
-        order, cells = sort_order(self.p.pos, self.p.gid, self.grid)
+        base = self.p.pos if ref is None else ref
+        order, cells = sort_order(base, self.p.gid, self.grid)
         self.p.permute(order)
-        self.ref = self.p.pos.copy()
+        self.ref = self.p.pos.copy() if ref is None else np.ascontiguousarray(ref[order])
         self.cell_start = cell_starts(cells, self.grid.ncells)
-        self.ff_start, self.ff_list = neighbour_lists(self.p.pos, self.p.pos, self.cell_start, self.grid, self.radius, True)
-        self.fw_start, self.fw_list = neighbour_lists(self.p.pos, self.wall_pos, self.wall_start, self.grid, self.radius, False)
+        self.ff_start, self.ff_list = neighbour_lists(self.ref, self.ref, self.cell_start, self.grid, self.radius, True)
+        self.fw_start, self.fw_list = neighbour_lists(self.ref, self.wall_pos, self.wall_start, self.grid, self.radius, False)
         self.rebuilds += 1
         self.times.add("neighbours", t0)
 

@@ -31,6 +31,7 @@ class RunMeta:
     probe_normals: np.ndarray  # (P, 3)
     epoch: int = 0  # restart epoch
     limits: dict = field(default_factory=dict)  # p_reliable, p_hammer, p_cap [Pa, simulated scale]
+    resume_step: int | None = None  # a resumed run: the checkpoint step it continues from
 
 
 @dataclass(frozen=True)
@@ -121,15 +122,23 @@ class Collector:
 
 
 class HDF5Sink:
-    """Writes ``probes.h5`` (appended per batch, flushed) and ``snapshots/snapshot_<step>.h5``."""
+    """Writes ``probes.h5`` (appended per batch, flushed) and ``snapshots/snapshot_<step>.h5``.
 
-    def __init__(self, out_dir: Path):
+    With ``resume_step`` it reopens the history and truncates it back to that step (the
+    spec's "Steps after a restart"), and removes the snapshots after it.
+    """
+
+    def __init__(self, out_dir: Path, resume_step: int | None = None):
         self.dir = Path(out_dir)
+        self.resume_step = resume_step
         self.file: h5py.File | None = None
 
     def on_start(self, meta: RunMeta) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "snapshots").mkdir(exist_ok=True)
+        if self.resume_step is not None:
+            self._reopen(meta.epoch)
+            return
         case = meta.case
         nprobe = len(meta.probe_names)
         f = h5py.File(self.dir / "probes.h5", "w")
@@ -160,6 +169,19 @@ class HDF5Sink:
         f["pressure"].attrs["unit"] = "Pa"
         f.flush()
         self.file = f
+
+    def _reopen(self, epoch: int) -> None:
+        f = h5py.File(self.dir / "probes.h5", "a")
+        steps = f["step"][()]
+        keep = int(np.searchsorted(steps, self.resume_step, side="right"))
+        for name in ("step", "time", "pressure", "motion"):
+            f[name].resize(keep, axis=0)
+        f.attrs["epoch"] = epoch
+        f.flush()
+        self.file = f
+        for snap in (self.dir / "snapshots").glob("snapshot_*.h5"):
+            if int(snap.stem.split("_")[1]) > self.resume_step:
+                snap.unlink()
 
     def on_probes(self, batch: ProbeBatch) -> None:
         f = self.file

@@ -1,0 +1,111 @@
+"""Checkpoints and exact restart (single rank; the MPI variants come with the ranks)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import json
+import numpy as np
+import pytest
+
+from tests.conftest import slosh
+
+CASE = "sloshing-2d"
+T_END = 0.45  # 667 steps
+
+
+def probes(path):
+    with h5py.File(path / "probes.h5") as f:
+        return f["step"][()], f["pressure"][()], f["motion"][()]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    r = slosh("run", CASE, "--out", str(out), "--quiet", "--set", f"time.t_end={T_END}")
+    assert r.returncode == 0, r.stderr
+    return probes(out)
+
+
+def assert_identical(a, b):
+    for x, y in zip(a, b):
+        assert x.shape == y.shape and np.array_equal(x, y)
+
+
+def test_extend_a_completed_run_bit_for_bit(tmp_path, reference):
+    """Run to t = 0.25 s, then `slosh resume --set time.t_end=0.45`: probes.h5 equals the uninterrupted run's."""
+    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
+    assert r.returncode == 0, r.stderr
+    r = slosh("resume", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}")
+    assert r.returncode == 0, r.stderr
+    assert "resuming" in r.stderr
+    assert_identical(probes(tmp_path), reference)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["state"] == "completed" and run["epoch"] == 1
+
+
+def _start(tmp_path, *extra):
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    return subprocess.Popen([exe, "run", CASE, "--out", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}",
+                             "--set", "output.checkpoint_every=100", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_checkpoints(tmp_path, n, proc, timeout=120):
+    t0 = time.time()
+    while len(list((tmp_path / "checkpoints").glob("ckpt_*.h5"))) < n:
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() - t0 < timeout
+        time.sleep(0.05)
+
+
+def test_kill_9_then_resume_is_identical(tmp_path, reference):
+    proc = _start(tmp_path)
+    _wait_for_checkpoints(tmp_path, 2, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with h5py.File(tmp_path / "probes.h5") as f:  # readable after kill -9
+        assert f["step"].shape[0] > 0
+    r = slosh("resume", str(tmp_path), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert_identical(probes(tmp_path), reference)
+
+
+def test_pause_by_signal_then_resume_is_identical(tmp_path, reference):
+    proc = _start(tmp_path)
+    _wait_for_checkpoints(tmp_path, 1, proc)
+    proc.send_signal(signal.SIGUSR1)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["state"] == "paused" and run["last_checkpoint"] == run["steps"]
+    r = slosh("resume", str(tmp_path), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert_identical(probes(tmp_path), reference)
+
+
+def test_corrupt_newest_checkpoint_falls_back(tmp_path, reference):
+    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
+    assert r.returncode == 0
+    newest = sorted((tmp_path / "checkpoints").glob("ckpt_*.h5"))[-1]
+    data = newest.read_bytes()
+    newest.write_bytes(data[: len(data) // 2])  # truncated
+    r = slosh("resume", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}")
+    assert r.returncode == 0, r.stderr
+    assert f"skipping checkpoint {newest.name}" in r.stderr
+    assert_identical(probes(tmp_path), reference)
+
+
+def test_resume_refuses_physics_changes(tmp_path):
+    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.01")
+    assert r.returncode == 0
+    r = slosh("resume", str(tmp_path), "--set", "fluid.c0=30")
+    assert r.returncode == 2 and "only change time.t_end and output" in r.stderr
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    r = slosh("resume", str(tmp_path))
+    assert r.returncode == 2 and "no checkpoint to resume from" in r.stderr
