@@ -1,7 +1,9 @@
 """Riemann-SPH right-hand side, in phases: EOS -> gradients -> fluid-fluid -> fluid-wall -> body.
 
 All functions are pure numba kernels over arrays (no I/O, no MPI). Positions and
-velocities are (n, 3) in the tank frame; 2D runs keep x = 0. ``prm`` is a ``Params``
+velocities are (n, 3) in the tank frame; 2D runs keep x = 0. Arrays hold a rank's own
+particles first and its ghosts (halo copies) after them: the loops run over the own
+particles (the length of the neighbour lists, or of ``dudt``), neighbours index both. ``prm`` is a ``Params``
 named tuple; ``frame`` is the tank-frame kinematics array of ``FRAME_LAYOUT``.
 """
 
@@ -63,7 +65,7 @@ def _inverse_sym3(a00, a01, a02, a11, a12, a22, dims):
 def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
     """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7)."""
     r2max = 4.0 * prm.h * prm.h
-    for i in prange(pos.shape[0]):
+    for i in prange(nstart.shape[0] - 1):
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         bp0 = bp1 = bp2 = 0.0
         bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
@@ -154,7 +156,7 @@ def viscous_pair(i, j, dx, dy, dz, r2, vel, mut, mu):
 def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nlist, prm, dudt, dvdt):
     """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt."""
     r2max = 4.0 * prm.h * prm.h
-    for i in prange(pos.shape[0]):
+    for i in prange(nstart.shape[0] - 1):
         ax = ay = az = 0.0
         dv = 0.0
         for k in range(nstart[i], nstart[i + 1]):
@@ -221,7 +223,7 @@ def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, fra
     order; there is no wall shear.
     """
     r2max = 4.0 * prm.h * prm.h
-    for i in prange(pos.shape[0]):
+    for i in prange(wstart.shape[0] - 1):
         fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
         ax = ay = az = 0.0
         dv = 0.0
@@ -263,7 +265,7 @@ def wall_repulsion(pos, normals, offsets, reach, strength, dudt):
     the initial lattice feels nothing; strength = c0^2/dr stops an approach at 0.1 c0
     within about dr/4 while keeping dt = CFL h/c0 inside the stability limit of RK4.
     """
-    for i in prange(pos.shape[0]):
+    for i in prange(dudt.shape[0]):
         for k in range(normals.shape[0]):
             s = normals[k, 0] * pos[i, 0] + normals[k, 1] * pos[i, 1] + normals[k, 2] * pos[i, 2] - offsets[k]
             if s < reach:
@@ -277,7 +279,7 @@ def wall_repulsion(pos, normals, offsets, reach, strength, dudt):
 @njit(cache=True, parallel=True)
 def body_forces(pos, vel, frame, dims, dudt):
     """Adds gravity and the fictitious forces of the imposed motion."""
-    for i in prange(pos.shape[0]):
+    for i in prange(dudt.shape[0]):
         fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], vel[i, 0], vel[i, 1], vel[i, 2], True)
         if dims == 3:
             dudt[i, 0] += fx

@@ -48,7 +48,8 @@ class Diagnostics:
 @dataclass
 class PhaseTimes:
     seconds: dict = field(default_factory=lambda: dict.fromkeys(
-        ("neighbours", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "probes", "diagnostics"), 0.0))
+        ("neighbours", "halo", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "probes",
+         "diagnostics"), 0.0))
 
     def add(self, name: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -98,14 +99,28 @@ class Simulation:
         self.rebuild(ref)
 
     # ---- storage ------------------------------------------------------------
-    def _alloc(self) -> None:
+    def _alloc(self, n_ghost: int = 0) -> None:
+        """Work arrays: own particles first, then ``n_ghost`` halo copies (see solver.parallel)."""
         n = len(self.p)
-        z3 = lambda: np.zeros((n, 3))  # noqa: E731
-        self.rho, self.pres, self.mut = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.gradp, self.gradu = z3(), np.zeros((n, 9))
-        self.dudt, self.dvdt = z3(), np.zeros(n)
-        self.pos_s, self.vel_s, self.vol_s = z3(), z3(), np.zeros(n)
-        self.acc_pos, self.acc_vel, self.acc_vol = z3(), z3(), np.zeros(n)
+        m = n + n_ghost
+        self.n_ghost = n_ghost
+        self.rho, self.pres, self.mut = np.zeros(m), np.zeros(m), np.zeros(m)
+        self.gradp, self.gradu = np.zeros((m, 3)), np.zeros((m, 9))
+        self.pos_s, self.vel_s, self.vol_s = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        self.mass_all = np.zeros(m)
+        self.mass_all[:n] = self.p.mass
+        self.dudt, self.dvdt = np.zeros((n, 3)), np.zeros(n)
+        self.acc_pos, self.acc_vel, self.acc_vol = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+
+    # ---- hooks a distributed run overrides (no-ops on one rank) ---------------
+    def exchange_state(self, pos, vel, vol) -> None:
+        """Fill the ghost rows of a stage state from their owners."""
+
+    def exchange_gradients(self) -> None:
+        """Fill the ghost rows of gradp, gradu and mut."""
+
+    def global_max(self, x: float) -> float:
+        return x
 
     @property
     def n(self) -> int:
@@ -123,6 +138,7 @@ class Simulation:
         order, cells = sort_order(base, self.p.gid, self.grid)
         self.p.permute(order)
         self.ref = self.p.pos.copy() if ref is None else np.ascontiguousarray(ref[order])
+        self.mass_all[: self.n] = self.p.mass
         self.cell_start = cell_starts(cells, self.grid.ncells)
         self.ff_start, self.ff_list = neighbour_lists(self.ref, self.ref, self.cell_start, self.grid, self.radius, True)
         self.fw_start, self.fw_list = neighbour_lists(self.ref, self.wall_pos, self.wall_start, self.grid, self.radius, False)
@@ -132,7 +148,7 @@ class Simulation:
     def _needs_rebuild(self, umax: float) -> bool:
         skin = self.radius - 2.0 * self.case.h
         disp = float(np.sqrt(np.max(np.sum((self.p.pos - self.ref) ** 2, axis=1)))) if self.n else 0.0
-        return 2.0 * (disp + 1.5 * umax * self.dt) >= skin
+        return 2.0 * (self.global_max(disp) + 1.5 * umax * self.dt) >= skin
 
     # ---- right-hand side ----------------------------------------------------
     def frame(self, t: float) -> np.ndarray:
@@ -144,10 +160,14 @@ class Simulation:
         prm, tm = self.prm, self.times
         frame = self.frame(t)
         t0 = time.perf_counter()
-        physics.eos(vol, self.p.mass, prm.rho0, prm.c0, self.rho, self.pres)
+        self.exchange_state(pos, vel, vol)
+        t0 = tm.add("halo", t0)
+        physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
         physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_list, prm, self.gradp, self.gradu, self.mut)
         t0 = tm.add("gradients", t0)
+        self.exchange_gradients()
+        t0 = tm.add("halo", t0)
         physics.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
                              self.ff_start, self.ff_list, prm, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
@@ -163,10 +183,10 @@ class Simulation:
         """One RK4 step of dt."""
         if self._needs_rebuild(umax):
             self.rebuild()
-        p, dt = self.p, self.dt
-        self.pos_s[:] = p.pos
-        self.vel_s[:] = p.vel
-        self.vol_s[:] = p.vol
+        p, dt, n = self.p, self.dt, self.n
+        self.pos_s[:n] = p.pos
+        self.vel_s[:n] = p.vel
+        self.vol_s[:n] = p.vol
         self.acc_pos[:] = p.pos
         self.acc_vel[:] = p.vel
         self.acc_vol[:] = p.vol
@@ -187,9 +207,10 @@ class Simulation:
 
     # ---- outputs ------------------------------------------------------------
     def pressures(self) -> np.ndarray:
-        """Particle pressures of the current state [Pa]."""
-        physics.eos(self.p.vol, self.p.mass, self.prm.rho0, self.prm.c0, self.rho, self.pres)
-        return self.pres
+        """Pressures of the own particles in the current state [Pa]."""
+        n = self.n
+        physics.eos(self.p.vol, self.p.mass, self.prm.rho0, self.prm.c0, self.rho[:n], self.pres[:n])
+        return self.pres[:n]
 
     def probe_pressures(self) -> np.ndarray:
         """Pressure at each probe [Pa]; 0 where the probe is dry."""
