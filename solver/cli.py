@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -36,6 +39,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, help="numba threads (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="print particles, dt, steps, CPU cost and disk; run nothing")
+    p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec (default 1)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
@@ -44,6 +48,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="only time.t_end and output.* may change, e.g. --set time.t_end=3.0")
     p.add_argument("--threads", type=int)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--ranks", type=int, default=1, help="MPI ranks (may differ from the run's)")
     p.set_defaults(func=cmd_resume)
 
     p = sub.add_parser("cases", help="list the built-in cases")
@@ -77,7 +82,51 @@ def _threads(n: int | None) -> None:
         numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
+#: environment variables by which MPI launchers (MPICH/Hydra, Open MPI, Slurm PMI) announce ranks
+_MPI_SIZE_VARS = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS")
+
+
+def mpi_comm():
+    """COMM_WORLD when this process is one of several MPI ranks, else None (no MPI import)."""
+    if not any(int(os.environ.get(v, "1")) > 1 for v in _MPI_SIZE_VARS):
+        return None
+    from mpi4py import MPI  # only under a launcher: single runs never initialize MPI
+
+    return MPI.COMM_WORLD if MPI.COMM_WORLD.size > 1 else None
+
+
+def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
+    """Re-run this command as ``ranks`` MPI ranks with the mpiexec of this environment."""
+    here = Path(sys.executable).parent / "mpiexec"
+    mpiexec = str(here) if here.exists() else shutil.which("mpiexec")
+    if mpiexec is None:
+        print("error: --ranks: no mpiexec found (the mpich wheel provides one in the environment)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    argv = [a for a in _strip_ranks(sys.argv[1:])]
+    env = dict(os.environ)
+    env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
+    cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
+    return subprocess.call(cmd, env=env)
+
+
+def _strip_ranks(argv: list[str]) -> list[str]:
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a == "--ranks":
+            skip = True
+            continue
+        if a.startswith("--ranks="):
+            continue
+        out.append(a)
+    return out
+
+
 def cmd_run(args) -> int:
+    if args.ranks > 1 and not args.dry_run:
+        return relaunch_under_mpiexec(args.ranks, args.threads)
     _threads(args.threads)
     try:
         case = load_case(args.case, args.overrides)
@@ -89,10 +138,13 @@ def cmd_run(args) -> int:
         out = args.out or Path(case.output.dir)
         control = Control()
         control.install_signals()
-        summary = run_case(case, out, progress=not args.quiet, control=control)
+        comm = mpi_comm()
+        summary = run_case(case, out, progress=not args.quiet, control=control, comm=comm)
     except (CaseError, MotionError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if comm is not None and comm.rank != 0:
+        return EXIT_FAILED if summary["state"] == "failed" else 0
     return _finish(summary, out)
 
 
@@ -107,15 +159,20 @@ def _finish(summary: dict, out: Path) -> int:
 
 
 def cmd_resume(args) -> int:
+    if args.ranks > 1:
+        return relaunch_under_mpiexec(args.ranks, args.threads)
     _threads(args.threads)
     control = Control()
     control.install_signals()
+    comm = mpi_comm()
     try:
         summary = resume_run(args.dir, args.overrides, progress=not args.quiet, control=control,
-                             log=lambda m: print(m, file=sys.stderr))
+                             log=lambda m: print(m, file=sys.stderr), comm=comm)
     except (CaseError, MotionError, CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if comm is not None and comm.rank != 0:
+        return EXIT_FAILED if summary["state"] == "failed" else 0
     return _finish(summary, args.dir)
 
 

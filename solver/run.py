@@ -93,10 +93,12 @@ class Runner:
     """Steps a Simulation to t_end, sampling probes, snapshots and status into sinks."""
 
     def __init__(self, case: Case, sinks: list[Sink], *, progress: bool = True, checkpoint_dir: Path | None = None,
-                 control: Control | None = None, resume: checkpoint.Checkpoint | None = None):
+                 control: Control | None = None, resume: checkpoint.Checkpoint | None = None, comm=None):
         self.case = case
         self.sinks = sinks
-        self.progress = Progress(progress)
+        self.comm = comm  # an mpi4py communicator of more than one rank, or None
+        self.root = comm is None or comm.rank == 0
+        self.progress = Progress(progress and self.root)
         self.control = control or Control()
         self.checkpoint_dir = checkpoint_dir
         self.n_steps = case.n_steps
@@ -104,14 +106,14 @@ class Runner:
         self.last = None  # latest Diagnostics
         self.last_checkpoint: int | None = None
         if resume is None:
-            self.sim = Simulation(case)
+            self.sim = self._simulation(case)
             self.epoch = 0
-            self.loop = {"umax": 0.0, "max_mach": 0.0, "max_drho": 0.0, "v0": float(self.sim.p.vol.sum()),
-                         "rebuilds": 0, "wall_corrections": 0}
+            self.loop = {"umax": 0.0, "max_mach": 0.0, "max_drho": 0.0,
+                         "v0": self.sim.global_sum(float(self.sim.p.vol.sum())), "rebuilds": 0, "wall_corrections": 0}
         else:
             a = resume.arrays
             parts = Particles(a["pos"].copy(), a["vel"].copy(), a["vol"].copy(), a["mass"].copy(), a["gid"].copy())
-            self.sim = Simulation(case, parts, ref=a["ref"])
+            self.sim = self._simulation(case, parts, a["ref"])
             self.sim.step, self.sim.t = resume.step, resume.time
             self.epoch = resume.epoch + 1
             self.loop = dict(resume.runner)
@@ -119,6 +121,20 @@ class Runner:
             self.sim.wall_corrections = self.loop["wall_corrections"]
             self.last_checkpoint = resume.step
         self.start_step = self.sim.step
+
+    def _simulation(self, case: Case, parts: Particles | None = None, ref: np.ndarray | None = None) -> Simulation:
+        if self.comm is None:
+            return Simulation(case, parts, ref)
+        from solver.parallel import DistributedSimulation  # mpi4py only where ranks run
+
+        return DistributedSimulation(case, self.comm, parts, ref)
+
+    def _gathered(self) -> dict | None:
+        """Every particle (sorted as a one-rank run stores them) on the root, None elsewhere."""
+        s = self.sim
+        if self.comm is not None:
+            return s.gather()
+        return {"pos": s.p.pos, "vel": s.p.vel, "vol": s.p.vol, "mass": s.p.mass, "gid": s.p.gid, "ref": s.ref}
 
     @property
     def max_mach(self) -> float:
@@ -160,9 +176,13 @@ class Runner:
 
     def _snapshot(self) -> None:
         s = self.sim
-        order = np.argsort(s.p.gid)
-        self._emit("on_snapshot", Snapshot(self.epoch, s.step, s.t, s.p.gid[order].copy(), s.p.pos[order].copy(),
-                                           s.p.vel[order].copy(), s.pressures()[order].copy(), s.p.vol[order].copy()))
+        a = self._gathered()
+        if a is None:
+            return
+        order = np.argsort(a["gid"])
+        p = self.case.fluid.c0**2 * (a["mass"] / a["vol"] - self.case.fluid.rho0)
+        self._emit("on_snapshot", Snapshot(self.epoch, s.step, s.t, a["gid"][order].copy(), a["pos"][order].copy(),
+                                           a["vel"][order].copy(), p[order], a["vol"][order].copy()))
 
     def write_checkpoint(self) -> None:
         """Flush the probe history, then write the state (the two stay consistent)."""
@@ -171,27 +191,31 @@ class Runner:
         self._flush_probes()
         s = self.sim
         self.loop["rebuilds"] = s.rebuilds
-        self.loop["wall_corrections"] = s.wall_corrections
-        arrays = {"pos": s.p.pos, "vel": s.p.vel, "vol": s.p.vol, "mass": s.p.mass, "gid": s.p.gid, "ref": s.ref}
+        self.loop["wall_corrections"] = int(s.global_sum(s.wall_corrections))
+        arrays = self._gathered()
+        self.last_checkpoint = s.step
+        if arrays is None:
+            return
         ck = checkpoint.Checkpoint(s.step, s.t, self.epoch, arrays, dict(self.loop), self.case.resolved_dict())
         checkpoint.write(self.checkpoint_dir, ck, keep=self.case.output.checkpoint_keep)
-        self.last_checkpoint = s.step
 
     def status(self, state: RunState, wall: float, steps_done: int) -> Status:
         s = self.sim
         rate = steps_done / wall if wall > 0 else 0.0
         left = self.n_steps - s.step
         cores = numba.get_num_threads()
-        eff = wall * cores / max(steps_done, 1) / s.n * 1e6 if steps_done else 0.0
+        ranks = 1 if self.comm is None else self.comm.size
+        n = int(s.global_sum(s.n))
+        eff = wall * cores * ranks / max(steps_done, 1) / n * 1e6 if steps_done else 0.0
         return Status(state.value, s.step, s.t, s.dt, self.case.time.t_end, rate,
-                      left / rate if rate > 0 else math.inf, s.n, 1, eff, self.max_mach, self.max_drho,
-                      float(s.p.vol.sum()) / self.loop["v0"] - 1.0, last_checkpoint=self.last_checkpoint)
+                      left / rate if rate > 0 else math.inf, n, ranks, eff, self.max_mach, self.max_drho,
+                      s.global_sum(float(s.p.vol.sum())) / self.loop["v0"] - 1.0,
+                      imbalance=getattr(s, "imbalance", 1.0), last_checkpoint=self.last_checkpoint)
 
     # ---- the loop -----------------------------------------------------------
-    def _checkpoint_due(self, wall_since: float) -> bool:
+    def _checkpoint_due(self) -> bool:
         o = self.case.output
-        by_steps = o.checkpoint_every > 0 and self.sim.step % o.checkpoint_every == 0
-        return by_steps or (o.checkpoint_wall > 0 and wall_since >= o.checkpoint_wall) or self.control.checkpoint
+        return (o.checkpoint_every > 0 and self.sim.step % o.checkpoint_every == 0) or self.control.checkpoint
 
     def run(self) -> dict:
         c, s, ctl = self.case, self.sim, self.control
@@ -217,17 +241,25 @@ class Runner:
                     self._snapshot()
                     next_snap += snap_every
                 now = time.perf_counter()
+                status_due = self.root and now - last_status >= c.output.status_every
+                if self.root and c.output.checkpoint_wall > 0 and now - last_ckpt >= c.output.checkpoint_wall:
+                    ctl.checkpoint = True
+                if self.comm is not None:  # every rank acts on what any rank was asked (the root's timers)
+                    flags = np.array([ctl.stop, ctl.pause, ctl.checkpoint, status_due], dtype=np.int64)
+                    agreed = np.zeros_like(flags)
+                    self.comm.Allreduce(flags, agreed, op=_mpi_max())
+                    ctl.stop, ctl.pause, ctl.checkpoint, status_due = (bool(x) for x in agreed)
                 if ctl.stop:
                     state, reason = RunState.CANCELLED, "stop requested"
                     break
                 if ctl.pause:
                     state, reason = RunState.PAUSED, "pause requested"
                     break
-                if s.step < self.n_steps and self._checkpoint_due(now - last_ckpt):
+                if s.step < self.n_steps and self._checkpoint_due():
                     ctl.checkpoint = False
                     self.write_checkpoint()
                     last_ckpt = now
-                if now - last_status >= c.output.status_every:
+                if status_due:
                     last_status = now
                     st = self.status(RunState.RUNNING, now - t_start, s.step - self.start_step)
                     self._emit("on_status", st)
@@ -235,6 +267,8 @@ class Runner:
         except Diverged as err:
             state, reason = RunState.FAILED, str(err)
         wall = time.perf_counter() - t_start
+        if self.comm is not None:
+            wall = self.comm.allreduce(wall, op=_mpi_max())
         if state in (RunState.PAUSED, RunState.COMPLETED):
             self.write_checkpoint()  # a completed run can be extended with `slosh resume --set time.t_end=...`
         self._flush_probes()
@@ -259,7 +293,7 @@ class Runner:
             "case_hash": c.case_hash(),
             "code_version": __version__,
             "dims": c.dims,
-            "particles": s.n,
+            "particles": st.particles,
             "wall_particles": int(len(s.wall_pos)),
             "steps": s.step,
             "dt_s": s.dt,
@@ -268,15 +302,17 @@ class Runner:
             "report_scale": fr.lam,
             "wall_time_s": wall,
             "threads": numba.get_num_threads(),
-            "ranks": 1,
+            "ranks": st.ranks,
+            "load_imbalance": st.imbalance,
+            "rebalances": getattr(s, "rebalances", 0),
             "epoch": self.epoch,
             "cpu_efficiency_us": st.cpu_efficiency_us,
             "volume_drift": st.volume_drift,
-            "mass_kg": float(s.p.mass.sum()),
+            "mass_kg": s.global_sum(float(s.p.mass.sum())),
             "max_mach": self.max_mach,
             "max_drho": self.max_drho,
             "neighbour_rebuilds": s.rebuilds,
-            "wall_corrections": s.wall_corrections,
+            "wall_corrections": int(s.global_sum(s.wall_corrections)),
             "kinetic_energy_J": self.last.kinetic if self.last else 0.0,
             "potential_energy_J": self.last.potential if self.last else 0.0,
             "phase_seconds": dict(s.times.seconds),
@@ -285,6 +321,12 @@ class Runner:
             "state": state.value,
             "reason": reason,
         }
+
+
+def _mpi_max():
+    from mpi4py import MPI  # only reached with more than one rank
+
+    return MPI.MAX
 
 
 def write_run_json(out: Path, summary: dict) -> None:
@@ -302,16 +344,22 @@ def _json_default(o):
 
 
 def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, progress: bool = True,
-             control: Control | None = None, resume: checkpoint.Checkpoint | None = None) -> dict:
-    """Run ``case`` (or continue it from ``resume``) writing probes.h5, snapshots/, checkpoints/, run.json."""
-    sink = HDF5Sink(out, resume_step=resume.step if resume else None)
-    runner = Runner(case, [sink] + list(extra_sinks or []), progress=progress, checkpoint_dir=out / "checkpoints",
-                    control=control, resume=resume)
-    out.mkdir(parents=True, exist_ok=True)
-    write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "state": RunState.RUNNING.value,
-                         "particles": runner.sim.n, "dims": case.dims, "epoch": runner.epoch})
+             control: Control | None = None, resume: checkpoint.Checkpoint | None = None, comm=None) -> dict:
+    """Run ``case`` (or continue it from ``resume``) writing probes.h5, snapshots/, checkpoints/, run.json.
+
+    With ``comm`` (more than one MPI rank) the ranks share the particles; rank 0 writes.
+    """
+    root = comm is None or comm.rank == 0
+    sinks = [HDF5Sink(out, resume_step=resume.step if resume else None)] + list(extra_sinks or []) if root else []
+    runner = Runner(case, sinks, progress=progress, checkpoint_dir=out / "checkpoints", control=control,
+                    resume=resume, comm=comm)
+    if root:
+        out.mkdir(parents=True, exist_ok=True)
+        write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "state": RunState.RUNNING.value,
+                             "dims": case.dims, "epoch": runner.epoch})
     summary = runner.run()
-    write_run_json(out, summary)
+    if root:
+        write_run_json(out, summary)
     return summary
 
 
@@ -320,13 +368,14 @@ RESUMABLE = ("time.t_end", "output.")
 
 
 def resume_run(out: Path, overrides: list[str], *, progress: bool = True, control: Control | None = None,
-               log=print) -> dict:
+               log=print, comm=None) -> dict:
     """Continue the run in ``out`` from its newest valid checkpoint."""
     bad = [o for o in overrides if not o.split("=", 1)[0].strip().startswith(RESUMABLE)]
     if bad:
         raise CaseError(f"--set {bad[0]}: a resumed run can only change time.t_end and output.*")
     ck = checkpoint.newest_valid(out / "checkpoints", log=log)
     case = build_case(apply_overrides(ck.case, overrides))
-    log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
-    return run_case(case, out, progress=progress, control=control, resume=ck)
+    if comm is None or comm.rank == 0:
+        log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
+    return run_case(case, out, progress=progress, control=control, resume=ck, comm=comm)
 

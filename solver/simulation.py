@@ -122,6 +122,13 @@ class Simulation:
     def global_max(self, x: float) -> float:
         return x
 
+    def global_sum(self, x: float) -> float:
+        return x
+
+    def reduce_state(self, *local):
+        """Combine the per-rank results of diagnostics.reduce_state."""
+        return local
+
     @property
     def n(self) -> int:
         return len(self.p)
@@ -233,12 +240,12 @@ class Simulation:
     def diagnostics(self) -> Diagnostics:
         t0 = time.perf_counter()
         p = self.p
-        sv, ke, mz, umax, dmax, nout, nbad = reduce_state(p.pos, p.vel, p.vol, p.mass, self.prm.rho0,
-                                                          self.tank.normals, self.tank.offsets)
+        sv, ke, mz, umax, dmax, nout, nbad = self.reduce_state(*reduce_state(
+            p.pos, p.vel, p.vol, p.mass, self.prm.rho0, self.tank.normals, self.tank.offsets))
         self.times.add("diagnostics", t0)
         if nbad:
             raise Diverged(f"{nbad} particle(s) with non-finite state at step {self.step} (t = {self.t:.6g} s)")
-        d = Diagnostics(self.step, self.t, sv, float(p.mass.sum()), ke, self.case.fluid.g * mz,
+        d = Diagnostics(self.step, self.t, sv, self.global_sum(float(p.mass.sum())), ke, self.case.fluid.g * mz,
                         umax / self.prm.c0, dmax, int(nout))
         if nout:
             raise Diverged(f"{nout} particle(s) escaped the tank at step {self.step} (t = {self.t:.6g} s)")

@@ -1,0 +1,97 @@
+"""Real mpiexec ranks (the mpich wheel's): decomposition-independent results, migration,
+rebalancing, restarts across rank counts, and a killed rank bringing the job down.
+
+Tolerance: the pair sums run in (cell, global id) order on every rank count and probes are
+evaluated by the rank owning the probe point, so the probe histories must be bit-identical
+(measured difference: 0.0). Tiny cases, one numba thread per rank (MPICH busy-polls when
+oversubscribed).
+"""
+
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from tests.conftest import slosh
+
+pytestmark = pytest.mark.mpi
+
+
+def run(tmp_path, name, case, *extra, ranks=1):
+    out = tmp_path / name
+    r = slosh("run", case, "--out", str(out), "--quiet", "--threads", "1", "--ranks", str(ranks), *extra, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out
+
+
+def history(out):
+    with h5py.File(out / "probes.h5") as f:
+        return f["step"][()], f["pressure"][()]
+
+
+def last_snapshot(out):
+    with h5py.File(sorted(glob.glob(str(out / "snapshots" / "*.h5")))[-1]) as f:
+        return f["gid"][()], f["pos"][()], f["vel"][()]
+
+
+@pytest.mark.parametrize("case,t_end", [("dam-break-2d", "0.15"), ("sloshing-3d", "0.05")])
+def test_one_two_three_ranks_agree_bit_for_bit(tmp_path, case, t_end):
+    outs = [run(tmp_path, f"r{n}", case, "--set", f"time.t_end={t_end}", ranks=n) for n in (1, 2, 3)]
+    ref_h, ref_s = history(outs[0]), last_snapshot(outs[0])
+    for out in outs[1:]:
+        for a, b in zip(history(out), ref_h):
+            assert np.array_equal(a, b)
+        for a, b in zip(last_snapshot(out), ref_s):
+            assert np.array_equal(a, b)
+        run_json = json.loads((out / "run.json").read_text())
+        ref_json = json.loads((outs[0] / "run.json").read_text())
+        assert run_json["particles"] == ref_json["particles"] and run_json["mass_kg"] == ref_json["mass_kg"]
+
+
+def test_migration_and_rebalancing_conserve_particles(tmp_path):
+    """The dam break carries the water across the slabs: particles migrate and the bounds
+    are rebalanced, with every particle (gid) present exactly once at the end."""
+    out = run(tmp_path, "r2", "dam-break-2d", "--set", "time.t_end=0.3", ranks=2)
+    info = json.loads((out / "run.json").read_text())
+    assert info["rebalances"] >= 2 and info["ranks"] == 2
+    gid, _, _ = last_snapshot(out)
+    assert np.array_equal(np.sort(gid), np.arange(info["particles"]))
+
+
+def test_resume_with_another_rank_count(tmp_path):
+    ref = run(tmp_path, "ref", "dam-break-2d", "--set", "time.t_end=0.15")
+    out = run(tmp_path, "split", "dam-break-2d", "--set", "time.t_end=0.08", "--set", "output.checkpoint_every=50")
+    r = slosh("resume", str(out), "--quiet", "--threads", "1", "--ranks", "2", "--set", "time.t_end=0.15")
+    assert r.returncode == 0, r.stderr
+    for a, b in zip(history(out), history(ref)):
+        assert np.array_equal(a, b)
+
+
+def test_a_killed_rank_brings_the_job_down(tmp_path):
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(tmp_path / "k"), "--quiet", "--threads", "1",
+                             "--ranks", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    t0 = time.time()
+    ranks = []
+    while len(ranks) < 2 and time.time() - t0 < 60:
+        out = subprocess.run(["pgrep", "-f", f"services.cli run dam-break-2d --out {tmp_path / 'k'}"],
+                             capture_output=True, text=True).stdout.split()
+        ranks = [int(p) for p in out]
+        time.sleep(0.2)
+    assert len(ranks) >= 2
+    time.sleep(2.0)
+    os.kill(ranks[-1], signal.SIGKILL)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("the job hung after one rank was killed")
+    assert proc.returncode != 0
