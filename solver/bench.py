@@ -70,18 +70,23 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20, h_over_dr: float | None = None) -> dict:
-    """Time ``steps`` steps; h/dr defaults to the paper's 3D 1.05, and 1.5 in 2D."""
+def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20, h_over_dr: float | None = None,
+              comm=None) -> dict:
+    """Time ``steps`` steps; h/dr defaults to the paper's 3D 1.05, and 1.5 in 2D.
+
+    With ``comm`` (several MPI ranks) the particles are spread over the ranks; rank 0 prints.
+    """
     h_over_dr = h_over_dr or (1.05 if dims == 3 else 1.5)
+    make = Simulation if comm is None else (lambda c: _distributed(c, comm))
     # JIT warm-up on a tiny case so the memory figure excludes compilation
-    tiny = Simulation(build_case(bench_case(dims, 2000, h_over_dr)))
+    tiny = make(build_case(bench_case(dims, 2000, h_over_dr)))
     for _ in range(2):
         tiny.advance(0.1)
         tiny.diagnostics()
         tiny.probe_pressures()
     del tiny
     rss0 = _rss_bytes()
-    sim = Simulation(build_case(bench_case(dims, particles, h_over_dr)))
+    sim = make(build_case(bench_case(dims, particles, h_over_dr)))
     umax = 0.0
     sim.advance(umax)  # first step outside the timing
     for key in sim.times.seconds:
@@ -91,37 +96,49 @@ def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20, h_over_d
         sim.advance(umax)
         umax = sim.diagnostics().max_mach * sim.prm.c0
         sim.probe_pressures()
-    wall = time.perf_counter() - t0
-    phases = {k: v / steps * numba.get_num_threads() / sim.n * 1e6 for k, v in sim.times.seconds.items()}
+    wall = sim.global_max(time.perf_counter() - t0)
+    ranks = 1 if comm is None else comm.size
+    n = int(sim.global_sum(sim.n))
+    cores = numba.get_num_threads() * ranks
+    phases = {k: sim.global_max(v) / steps * cores / n * 1e6 for k, v in sim.times.seconds.items()}
+    nbr = sim.global_sum(sim.mean_neighbours() * sim.n) / n
     t1 = time.perf_counter()
     sim.rebuild()  # a gentle bench flow rarely rebuilds; violent sloshing does every few steps
     rebuild = time.perf_counter() - t1
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     threads = numba.get_num_threads()
-    n = sim.n
-    nbr = sim.mean_neighbours()
     per_step = wall / steps
     result = {
         "dims": dims, "particles": n, "wall_particles": int(len(sim.wall_pos)), "steps": steps, "threads": threads,
+        "ranks": ranks, "load_imbalance": getattr(sim, "imbalance", 1.0),
+        "ghosts_per_particle": sim.global_sum(sim.n_ghost) / n,
         "h_over_dr": sim.case.resolution.h_over_dr, "mean_neighbours": round(nbr, 2),
-        "cpu_efficiency_us": per_step * threads / n * 1e6,
-        "ns_per_pair": per_step / 4 * threads / (n * nbr) * 1e9,
+        "cpu_efficiency_us": per_step * cores / n * 1e6,
+        "ns_per_pair": per_step / 4 * cores / (n * nbr) * 1e9,
         "steps_per_s": 1.0 / per_step,
         "neighbour_rebuilds": sim.rebuilds - 2,
-        "rebuild_us_per_particle": rebuild * threads / n * 1e6,
+        "rebuild_us_per_particle": sim.global_max(rebuild) * cores / n * 1e6,
         "phases_us_per_particle_step": phases,
-        "memory_kb_per_particle": (peak - rss0) / n / 1024,
+        "memory_kb_per_particle": sim.global_sum(peak - rss0) / n / 1024,
         "memory_target_applies": n >= 500_000,
         "machine": f"{_cpu_model()}, {numba.config.NUMBA_NUM_THREADS} hardware threads",
     }
-    _print_table(result)
-    print(json.dumps(result))
+    if comm is None or comm.rank == 0:
+        _print_table(result)
+        print(json.dumps(result))
     return result
+
+
+def _distributed(case, comm):
+    from solver.parallel import DistributedSimulation  # mpi4py only where ranks run
+
+    return DistributedSimulation(case, comm)
 
 
 def _print_table(r: dict) -> None:
     print(f"slosh bench: {r['dims']}D, {r['particles']} particles (+{r['wall_particles']} wall), "
-          f"h/dr = {r['h_over_dr']}, {r['mean_neighbours']} neighbours, {r['steps']} steps, {r['threads']} threads")
+          f"h/dr = {r['h_over_dr']}, {r['mean_neighbours']} neighbours, {r['steps']} steps, "
+          f"{r['ranks']} ranks x {r['threads']} threads")
     print(f"  machine: {r['machine']}")
     print(f"  CPU-efficiency       {r['cpu_efficiency_us']:8.2f} us  (wall/iteration x cores / particles)")
     print(f"  per pair and RHS     {r['ns_per_pair']:8.2f} ns")

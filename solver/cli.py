@@ -69,6 +69,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--threads", type=int)
     p.add_argument("--h-over-dr", type=float, help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
+    p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec")
     p.set_defaults(func=cmd_bench)
 
     add_motion_command(sub)
@@ -220,8 +221,10 @@ def cmd_case_schema(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.ranks > 1:
+        return relaunch_under_mpiexec(args.ranks, args.threads)
     _threads(args.threads)
-    run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr)
+    run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr, comm=mpi_comm())
     return 0
 
 

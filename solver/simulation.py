@@ -255,13 +255,13 @@ class Simulation:
         return d
 
     def mean_neighbours(self) -> float:
-        """Mean number of fluid + wall neighbours inside the support 2h."""
-        p = self.p
+        """Mean number of fluid + wall neighbours inside the support 2h (at the last stage state)."""
+        pos = self.pos_s
         r2 = 4.0 * self.case.h**2
         i = np.repeat(np.arange(self.n), np.diff(self.ff_start))
-        nf = np.count_nonzero(np.sum((p.pos[i] - p.pos[self.ff_list]) ** 2, axis=1) < r2)
+        nf = np.count_nonzero(np.sum((pos[i] - pos[self.ff_list]) ** 2, axis=1) < r2)
         i = np.repeat(np.arange(self.n), np.diff(self.fw_start))
-        nw = np.count_nonzero(np.sum((p.pos[i] - self.wall_pos[self.fw_list]) ** 2, axis=1) < r2)
+        nw = np.count_nonzero(np.sum((pos[i] - self.wall_pos[self.fw_list]) ** 2, axis=1) < r2)
         return (nf + nw) / max(self.n, 1)
 
 
