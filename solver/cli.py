@@ -9,6 +9,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -107,7 +108,10 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
     env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
-    return subprocess.call(cmd, env=env)
+    child = subprocess.Popen(cmd, env=env)
+    for sig in (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM, signal.SIGINT):  # pause, checkpoint, stop
+        signal.signal(sig, lambda s, _f: child.send_signal(s))
+    return child.wait()
 
 
 def _strip_ranks(argv: list[str]) -> list[str]:

@@ -95,3 +95,27 @@ def test_a_killed_rank_brings_the_job_down(tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         pytest.fail("the job hung after one rank was killed")
     assert proc.returncode != 0
+
+
+def test_pause_two_ranks_through_mpiexec_then_resume(tmp_path):
+    """SIGUSR1 to `slosh run --ranks 2` reaches the ranks (through mpiexec): they agree,
+    checkpoint and exit paused; the resumed 2-rank run ends bit-identical to an
+    uninterrupted 1-rank run."""
+    ref = run(tmp_path, "ref", "dam-break-2d", "--set", "time.t_end=0.2")
+    out = tmp_path / "p"
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
+                             "--set", "time.t_end=0.2", "--set", "output.checkpoint_every=50"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not list((out / "checkpoints").glob("ckpt_*.h5")):
+        assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGUSR1)
+    proc.communicate(timeout=120)
+    info = json.loads((out / "run.json").read_text())
+    assert info["state"] == "paused" and info["last_checkpoint"] == info["steps"] < 400
+    r = slosh("resume", str(out), "--quiet", "--threads", "1", "--ranks", "2")
+    assert r.returncode == 0, r.stderr
+    for a, b in zip(history(out), history(ref)):
+        assert np.array_equal(a, b)
