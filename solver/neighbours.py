@@ -39,18 +39,23 @@ class Grid:
         return np.array(self.shape, dtype=np.int64)
 
 
+@njit(cache=True, inline="always")
+def cell_coords(x, y, z, origin, cell, shape):
+    """Cell coordinates (ix, iy, iz) of a point, clamped to the grid."""
+    cx = min(max(int(np.floor((x - origin[0]) / cell)), 0), shape[0] - 1)
+    cy = min(max(int(np.floor((y - origin[1]) / cell)), 0), shape[1] - 1)
+    cz = min(max(int(np.floor((z - origin[2]) / cell)), 0), shape[2] - 1)
+    return cx, cy, cz
+
+
 @njit(cache=True, parallel=True)
 def cell_of(pos, origin, cell, shape):
     """Linear cell index of each point, clamped to the grid."""
     n = pos.shape[0]
     out = np.empty(n, dtype=np.int64)
     for i in prange(n):
-        c = 0
-        for k in range(3):
-            ik = int(np.floor((pos[i, k] - origin[k]) / cell))
-            ik = min(max(ik, 0), shape[k] - 1)
-            c = c * shape[k] + ik
-        out[i] = c
+        cx, cy, cz = cell_coords(pos[i, 0], pos[i, 1], pos[i, 2], origin, cell, shape)
+        out[i] = (cx * shape[1] + cy) * shape[2] + cz
     return out
 
 
@@ -69,9 +74,7 @@ def cell_starts(sorted_cells: np.ndarray, ncells: int) -> np.ndarray:
 @njit(cache=True, inline="always")
 def _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, out, at):
     """Visit the candidate neighbours of point ``pa[i]``; write them from ``at`` if out given."""
-    cx = min(max(int(np.floor((pa[i, 0] - origin[0]) / cell)), 0), shape[0] - 1)
-    cy = min(max(int(np.floor((pa[i, 1] - origin[1]) / cell)), 0), shape[1] - 1)
-    cz = min(max(int(np.floor((pa[i, 2] - origin[2]) / cell)), 0), shape[2] - 1)
+    cx, cy, cz = cell_coords(pa[i, 0], pa[i, 1], pa[i, 2], origin, cell, shape)
     cnt = 0
     for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
         for iy in range(max(cy - 1, 0), min(cy + 2, shape[1])):

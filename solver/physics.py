@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
+from solver.neighbours import cell_coords
 from solver.riemann import limit, riemann
 
 #: frame[0:3] gravity in the tank frame, [3:6] pivot acceleration (tank axes),
@@ -35,6 +36,15 @@ class Params(NamedTuple):
     mu: float
     smag: float  # rho0 (Cs dr)^2, eq. (7) [kg/m]
     kvisc: float  # K = 2 (n + 2), eq. (7)
+
+
+@njit(cache=True, inline="always")
+def pair_vector(pa, i, pb, j):
+    """d = r_j - r_i between point i of ``pa`` and point j of ``pb``, and |d|^2."""
+    dx = pb[j, 0] - pa[i, 0]
+    dy = pb[j, 1] - pa[i, 1]
+    dz = pb[j, 2] - pa[i, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
 @njit(cache=True, parallel=True)
@@ -71,10 +81,7 @@ def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
         bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
         for k in range(nstart[i], nstart[i + 1]):
             j = nlist[k]
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
             if r2 >= r2max:
                 continue
             # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
@@ -161,10 +168,7 @@ def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nlist, prm, d
         dv = 0.0
         for k in range(nstart[i], nstart[i + 1]):
             j = nlist[k]
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
             if r2 >= r2max or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
@@ -229,10 +233,7 @@ def wall_forces(pos, vel, vol, rho, p, wpos, wnrm, wvol, wstart, wlist, prm, fra
         dv = 0.0
         for k in range(wstart[i], wstart[i + 1]):
             w = wlist[k]
-            dx = wpos[w, 0] - pos[i, 0]
-            dy = wpos[w, 1] - pos[i, 1]
-            dz = wpos[w, 2] - pos[i, 2]
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, r2 = pair_vector(pos, i, wpos, w)
             if r2 >= r2max:
                 continue
             r = math.sqrt(r2)
@@ -297,9 +298,7 @@ def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, 
     r2max = 4.0 * prm.h * prm.h
     for k in prange(points.shape[0]):
         px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-        cx = min(max(int(np.floor((px - grid_origin[0]) / cell)), 0), shape[0] - 1)
-        cy = min(max(int(np.floor((py - grid_origin[1]) / cell)), 0), shape[1] - 1)
-        cz = min(max(int(np.floor((pz - grid_origin[2]) / cell)), 0), shape[2] - 1)
+        cx, cy, cz = cell_coords(px, py, pz, grid_origin, cell, shape)
         sw = 0.0
         sp = 0.0
         for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
