@@ -97,6 +97,8 @@ def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
             bp0 += dp * gx
             bp1 += dp * gy
             bp2 += dp * gz
+            # unrolled per velocity component: scalars stay in registers (a per-particle
+            # scratch array in this loop allocated on every iteration)
             du = vel[j, 0] - vel[i, 0]
             bx0 += du * gx
             bx1 += du * gy
