@@ -104,7 +104,7 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
     if mpiexec is None:
         print("error: --ranks: no mpiexec found (the mpich wheel provides one in the environment)", file=sys.stderr)
         return EXIT_BAD_INPUT
-    argv = [a for a in _strip_ranks(sys.argv[1:])]
+    argv = _strip_ranks(sys.argv[1:])
     env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]

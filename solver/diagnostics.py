@@ -2,7 +2,6 @@
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 
@@ -39,6 +38,3 @@ def reduce_state(pos, vel, vol, mass, rho0, normals, offsets):
             nbad += 1
     return sv, ke, mz, umax, dmax, nout, nbad
 
-
-def total_momentum(vel: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    return (mass[:, None] * vel).sum(axis=0)

@@ -6,7 +6,6 @@ fluid-fluid -> fluid-wall -> body forces -> stage update] -> probes and diagnost
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -264,6 +263,3 @@ class Simulation:
         nw = np.count_nonzero(np.sum((pos[i] - self.wall_pos[self.fw_list]) ** 2, axis=1) < r2)
         return (nf + nw) / max(self.n, 1)
 
-
-def total_steps(case: Case) -> int:
-    return int(math.ceil(case.time.t_end / case.dt - 1e-9))
