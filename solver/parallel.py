@@ -163,8 +163,8 @@ class DistributedSimulation(Simulation):
             pos_all = np.concatenate([self.p.pos, np.zeros((self.n_ghost, 3))])
             vol_all = np.concatenate([self.p.vol, np.ones(self.n_ghost)])
             self._halo(pos_all, vol_all)  # the ghosts at the end of the step
-            rho = self.mass_all / vol_all
-            pres = self.prm.c0**2 * (rho - self.prm.rho0)
+            rho, pres = np.empty(len(vol_all)), np.empty(len(vol_all))
+            physics.eos(vol_all, self.mass_all, self.prm.rho0, self.prm.c0, rho, pres)
             perm = self.all_perm
             mine = self._owner(self.probe_pos[:, 1]) == self.rank
             local = np.zeros(len(out))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from solver import __version__, checkpoint, compressibility
+from solver import __version__, checkpoint, compressibility, physics
 from solver.case import Case, CaseError, build_case
 from solver.initial import Particles
 from solver.library import apply_overrides
@@ -118,7 +118,8 @@ class Runner:
             self.epoch = resume.epoch + 1
             self.loop = dict(resume.runner)
             self.sim.rebuilds = self.loop["rebuilds"]
-            self.sim.wall_corrections = self.loop["wall_corrections"]
+            # the stored count is the all-rank total: carry it on the root only
+            self.sim.wall_corrections = self.loop["wall_corrections"] if self.root else 0
             self.last_checkpoint = resume.step
         self.start_step = self.sim.step
 
@@ -152,7 +153,8 @@ class Runner:
         nrm = np.array([[0.0] * (3 - c.dims) + list(p.normal) for p in c.probes]).reshape(-1, 3)
         nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
         lim = compressibility.limits(c)
-        return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, self.sim.n, self.sim.dt, names, pos, nrm, self.epoch,
+        n = int(self.sim.global_sum(self.sim.n))
+        return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, n, self.sim.dt, names, pos, nrm, self.epoch,
                        {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap},
                        resume_step=self.start_step if self.epoch else None)
 
@@ -180,7 +182,8 @@ class Runner:
         if a is None:
             return
         order = np.argsort(a["gid"])
-        p = self.case.fluid.c0**2 * (a["mass"] / a["vol"] - self.case.fluid.rho0)
+        rho, p = np.empty(len(order)), np.empty(len(order))
+        physics.eos(a["vol"], a["mass"], self.case.fluid.rho0, self.case.fluid.c0, rho, p)
         self._emit("on_snapshot", Snapshot(self.epoch, s.step, s.t, a["gid"][order].copy(), a["pos"][order].copy(),
                                            a["vel"][order].copy(), p[order], a["vol"][order].copy()))
 
