@@ -1,16 +1,179 @@
 """``slosh``: the one console command of the system.
 
 Subcommands are registered by the packages that own them; the solver's never import
-zenoh, mcap or rerun.
+zenoh, mcap or rerun. This module adds the services: ``router``, ``service recorder``,
+``mcap verify|export|fill``, ``replay``, and ``--stream`` on ``run``/``resume``.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from pathlib import Path
 
 from solver import __version__
+from solver.cli import EXIT_BAD_INPUT
 from solver.cli import add_commands as add_solver_commands
+
+EXIT_INCOMPLETE = 1
+# The service modules are imported inside the commands that use them, so that `slosh run`
+# without --stream (and every solver command) starts without loading zenoh or mcap.
+
+
+def _size(text: str) -> int:
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([KMG]i?B?)?", text.strip(), re.I)
+    if not m:
+        raise argparse.ArgumentTypeError(f"{text!r}: a size like 512MiB or 1GiB")
+    unit = (m[2] or "").upper()[:1]
+    return int(float(m[1]) * {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}[unit])
+
+
+def _add_connect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="Zenoh router endpoint (repeatable; default tcp/127.0.0.1:7447)")
+
+
+def add_stream_options(sub: argparse._SubParsersAction) -> None:
+    for name in ("run", "resume"):
+        p = sub.choices[name]
+        g = p.add_argument_group("streaming (Zenoh)")
+        g.add_argument("--stream", action="store_true", help="publish probes, snapshots, status over Zenoh")
+        g.add_argument("--job", help="job id of the streams (default: the output directory's name)")
+        g.add_argument("--max-points", type=int, default=0,
+                       help="snapshot decimation: at most this many points per streamed snapshot (0: all)")
+        _add_connect(g)
+        p.set_defaults(make_sinks=make_stream_sinks)
+
+
+def make_stream_sinks(args, control, out: Path, ranks: int) -> list:
+    if not args.stream:
+        return []
+    from services.publisher import StreamOptions, ZenohSink  # zenoh loads only when streaming
+    from services.zsession import credentials
+
+    job = args.job or re.sub(r"[^A-Za-z0-9_.-]", "-", Path(out).resolve().name) or "job"
+    opts = StreamOptions(job=job, connect=args.connect, creds=credentials("member"), max_points=args.max_points,
+                         ranks=ranks, out_dir=str(Path(out).resolve()))
+    sink = ZenohSink(opts, control)
+    sink.connect()
+    return [sink]
+
+
+def add_service_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("router", help="start a Zenoh router (auth + access control; 127.0.0.1 by default)")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="default tcp/127.0.0.1:7447 (repeatable)")
+    _add_connect(p)
+    p.add_argument("--users", type=Path, help="users file name:password:role (default $SLOSH_HOME/zenoh/users.txt, "
+                   "generated on first start)")
+    p.add_argument("--no-auth", action="store_true", help="no authentication or access control (testing only)")
+    p.add_argument("--print-config", action="store_true", help="print the configuration (for zenohd -c) and exit")
+    p.set_defaults(func=cmd_router)
+
+    svc = sub.add_parser("service", help="run a service").add_subparsers(dest="service", required=True)
+    p = svc.add_parser("recorder", help="record every job's streams (or one) to MCAP")
+    p.add_argument("--out", type=Path, help="recordings root (default $SLOSH_HOME/recordings)")
+    p.add_argument("--job", help="record this job only")
+    p.add_argument("--segment-size", type=_size, default=1 << 30, help="rotate segments at this size (default 1GiB)")
+    p.add_argument("--segment-time", type=float, default=3600.0, help="rotate segments after this many seconds")
+    p.add_argument("--gap-timeout", type=float, default=5.0, help="seconds left to recovery before a gap is lost")
+    _add_connect(p)
+    p.set_defaults(func=cmd_recorder)
+
+    mc = sub.add_parser("mcap", help="recordings: verify, export, fill").add_subparsers(dest="mcap", required=True)
+    p = mc.add_parser("verify", help="per stream: messages, sequence range, gaps, duplicates; salvages unfinished files")
+    p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
+    p.add_argument("--against", type=Path, metavar="PROBES_H5", help="also compare every probe sample with probes.h5")
+    p.set_defaults(func=cmd_verify)
+    p = mc.add_parser("export", help="probe samples (epoch rule applied) to probes.h5 layout or CSV")
+    p.add_argument("files", nargs="+", type=Path)
+    p.add_argument("--to", type=Path, required=True, help="output .h5 or .csv")
+    p.set_defaults(func=cmd_export)
+    p = mc.add_parser("fill", help="add the probe samples a recording lacks from the run's probes.h5")
+    p.add_argument("dir", type=Path, help="the job's recording directory")
+    p.add_argument("--probes", type=Path, required=True, help="the run's probes.h5")
+    p.set_defaults(func=cmd_fill)
+
+    p = sub.add_parser("replay", help="republish a recording onto Zenoh")
+    p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--speed", type=float, default=1.0, help="time scale of the replay (default 1 = as recorded)")
+    g.add_argument("--fast", action="store_true", help="as fast as possible")
+    p.add_argument("--job", help="publish as this job id (default: the recorded one)")
+    _add_connect(p)
+    p.set_defaults(func=cmd_replay)
+
+
+def _service(fn):
+    """Run a service command; its errors are one clear line and exit 2."""
+    from services.mcapio import RecordingError
+    from services.zsession import ServiceError
+
+    try:
+        return fn()
+    except (ServiceError, RecordingError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def cmd_router(args) -> int:
+    from services import router
+
+    cfg = router.RouterConfig(listen=args.listen or router.RouterConfig().listen, connect=args.connect or [],
+                              users_file=args.users, auth=not args.no_auth)
+    return _service(lambda: router.main(cfg, print_config=args.print_config))
+
+
+def cmd_recorder(args) -> int:
+    from services import recorder
+    from services.zsession import credentials, slosh_home
+
+    cfg = recorder.RecorderConfig(out=args.out or slosh_home() / "recordings", job=args.job, connect=args.connect,
+                                  creds=credentials("member"), segment_bytes=args.segment_size,
+                                  segment_seconds=args.segment_time, gap_timeout=args.gap_timeout)
+    return _service(lambda: recorder.main(cfg))
+
+
+def cmd_verify(args) -> int:
+    from services import verify
+
+    def go():
+        rep = verify.verify(args.files, args.against)
+        print(verify.format_report(rep))
+        return 0 if rep.ok else EXIT_INCOMPLETE
+
+    return _service(go)
+
+
+def cmd_export(args) -> int:
+    from services import verify
+
+    def go():
+        n = verify.export(args.files, args.to)
+        print(f"{n} probe samples (simulated scale) written to {args.to}")
+        return 0
+
+    return _service(go)
+
+
+def cmd_fill(args) -> int:
+    from services import verify
+
+    def go():
+        n = verify.fill(args.dir, args.probes)
+        print(f"{n} probe samples filled from {args.probes}" if n else "nothing to fill: every step is recorded")
+        return 0
+
+    return _service(go)
+
+
+def cmd_replay(args) -> int:
+    from services import replay
+    from services.zsession import credentials
+
+    cfg = replay.ReplayConfig(files=args.files, speed=None if args.fast else args.speed, job=args.job,
+                              connect=args.connect, creds=credentials("member"))
+    return _service(lambda: replay.main(cfg))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"slosh {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     add_solver_commands(sub)
+    add_stream_options(sub)
+    add_service_commands(sub)
     return p
 
 

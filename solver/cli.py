@@ -144,13 +144,35 @@ def cmd_run(args) -> int:
         control = Control()
         control.install_signals()
         comm = mpi_comm()
-        summary = run_case(case, out, progress=not args.quiet, control=control, comm=comm)
-    except (CaseError, MotionError) as err:
+        sinks = extra_sinks(args, control, out, comm)
+        summary = run_case(case, out, progress=not args.quiet, control=control, comm=comm, extra_sinks=sinks)
+    except (CaseError, MotionError, SinkError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if comm is not None and comm.rank != 0:
         return EXIT_FAILED if summary["state"] == "failed" else 0
     return _finish(summary, out)
+
+
+class SinkError(RuntimeError):
+    """An extra sink (registered by another package) could not start."""
+
+
+def extra_sinks(args, control: Control, out: Path, comm) -> list:
+    """Sinks other packages attach to ``run``/``resume`` through ``args.make_sinks`` (the
+    Zenoh publisher of ``services``), built on rank 0; every rank learns if that failed."""
+    make = getattr(args, "make_sinks", None)
+    sinks, err = [], None
+    if make is not None and (comm is None or comm.rank == 0):
+        try:
+            sinks = make(args, control, out, 1 if comm is None else comm.size)
+        except (RuntimeError, ValueError) as e:
+            err = str(e)
+    if comm is not None:
+        err = comm.bcast(err, root=0)
+    if err:
+        raise SinkError(err)
+    return sinks
 
 
 def _finish(summary: dict, out: Path) -> int:
@@ -171,9 +193,10 @@ def cmd_resume(args) -> int:
     control.install_signals()
     comm = mpi_comm()
     try:
+        sinks = extra_sinks(args, control, args.dir, comm)
         summary = resume_run(args.dir, args.overrides, progress=not args.quiet, control=control,
-                             log=lambda m: print(m, file=sys.stderr), comm=comm)
-    except (CaseError, MotionError, CheckpointError) as err:
+                             log=lambda m: print(m, file=sys.stderr), comm=comm, extra_sinks=sinks)
+    except (CaseError, MotionError, CheckpointError, SinkError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if comm is not None and comm.rank != 0:

@@ -28,6 +28,9 @@ from solver.states import RunState
 
 #: probe samples per batch handed to the sinks (and the most a crash can lose from probes.h5)
 PROBE_BATCH = 256
+#: a batch is handed out after this much wall time even when not full [s], so live
+#: consumers of a slow (large) run see samples within a second
+PROBE_FLUSH_WALL = 0.5
 
 
 class Progress:
@@ -73,8 +76,8 @@ class Control:
 
     Signals (installed by ``install_signals``): SIGUSR1 and SIGTERM pause (checkpoint and
     exit ``paused``; SIGTERM is best effort, launchers may follow it with SIGKILL), SIGUSR2
-    writes a checkpoint and goes on, SIGINT stops (``cancelled``). The streaming issue wires
-    the Zenoh control messages to the same flags.
+    writes a checkpoint and goes on, SIGINT stops (``cancelled``). The Zenoh publisher wires
+    the control messages of ``slosh/<job>/control`` (``services.publisher``) to the same flags.
     """
 
     def __init__(self) -> None:
@@ -103,6 +106,8 @@ class Runner:
         self.checkpoint_dir = checkpoint_dir
         self.n_steps = case.n_steps
         self._buf: list[tuple] = []
+        self._last_flush = time.monotonic()
+        self._last_snapshot = -1  # step of the latest snapshot (the final one may coincide)
         self.last = None  # latest Diagnostics
         self.last_checkpoint: int | None = None
         if resume is None:
@@ -165,10 +170,11 @@ class Runner:
     def _sample(self) -> None:
         s = self.sim
         self._buf.append((s.step, s.t, s.probe_pressures().copy(), s.motion_sample()))
-        if len(self._buf) >= PROBE_BATCH:
+        if len(self._buf) >= PROBE_BATCH or time.monotonic() - self._last_flush >= PROBE_FLUSH_WALL:
             self._flush_probes()
 
     def _flush_probes(self) -> None:
+        self._last_flush = time.monotonic()
         if not self._buf:
             return
         step, t, p, m = zip(*self._buf)
@@ -178,6 +184,9 @@ class Runner:
 
     def _snapshot(self) -> None:
         s = self.sim
+        if s.step == self._last_snapshot:
+            return
+        self._last_snapshot = s.step
         a = self._gathered()
         if a is None:
             return
@@ -371,7 +380,7 @@ RESUMABLE = ("time.t_end", "output.")
 
 
 def resume_run(out: Path, overrides: list[str], *, progress: bool = True, control: Control | None = None,
-               log=print, comm=None) -> dict:
+               log=print, comm=None, extra_sinks: list[Sink] | None = None) -> dict:
     """Continue the run in ``out`` from its newest valid checkpoint."""
     bad = [o for o in overrides if not o.split("=", 1)[0].strip().startswith(RESUMABLE)]
     if bad:
@@ -380,5 +389,5 @@ def resume_run(out: Path, overrides: list[str], *, progress: bool = True, contro
     case = build_case(apply_overrides(ck.case, overrides))
     if comm is None or comm.rank == 0:
         log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
-    return run_case(case, out, progress=progress, control=control, resume=ck, comm=comm)
+    return run_case(case, out, progress=progress, control=control, resume=ck, comm=comm, extra_sinks=extra_sinks)
 

@@ -1,0 +1,300 @@
+"""``slosh service recorder``: every job's streams to MCAP, losing nothing.
+
+Per job: segments rotated by size and time (defaults 1 GiB, 1 hour), ``index.json``
+(segments in order, each with its per-stream sequence state when it closed). Lossless by
+construction:
+
+* sequence numbers are checked per stream and restart epoch (``SeqTracker``); a hole is
+  first left to Zenoh's sample recovery (advanced subscriber, heartbeat), and reported
+  loudly after ``gap_timeout`` (stderr and ``slosh/<job>/log/recorder``, level error) if
+  it is still open; duplicates are dropped;
+* the open chunk is written out and fsynced every ``flush_every`` (1 s), so a SIGKILL loses
+  at most that much from the file, and on restart the recorder rebuilds its sequence state
+  from ``index.json`` plus a salvage read of the unfinished segment, opens a new segment
+  and recovers what it missed from the publishers' caches (history on late join);
+* the queue between Zenoh and the writer is bounded in bytes: when the disk is slower than
+  the data, Zenoh's BLOCK congestion control pushes back to the publisher (whose own
+  bound is in ``services.publisher``), instead of the recorder's memory growing.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+import zenoh.ext as zx
+
+from services import wire
+from services.mcapio import SEGMENT_RE, FileReport, SegmentWriter, iter_file, segment_name, segments, write_index
+from services.seqtrack import SeqTracker
+from services.wire.envelope import Envelope, EnvelopeError
+from services.zsession import Credentials, open_session
+
+_FINAL = {"completed", "failed", "cancelled", "paused"}
+
+
+@dataclass
+class RecorderConfig:
+    out: Path  # recordings root: one directory per job
+    job: str | None = None  # None: every job
+    connect: list[str] | None = None
+    creds: Credentials | None = None
+    segment_bytes: int = 1 << 30
+    segment_seconds: float = 3600.0
+    flush_every: float = 1.0  # [s]
+    gap_timeout: float = 5.0  # [s] left to Zenoh's recovery before a hole is reported lost
+    close_after_final: float = 5.0  # [s] a job's segment is closed this long after its run ended
+    queue_bytes: int = 256 << 20
+
+
+class ByteQueue:
+    """A FIFO bounded in bytes: ``put`` blocks while full (back-pressure into Zenoh)."""
+
+    def __init__(self, limit: int):
+        self.limit, self.size, self.items = limit, 0, []
+        self.cv = threading.Condition()
+        self.peak = 0
+
+    def put(self, item, nbytes: int) -> None:
+        with self.cv:
+            while self.size > 0 and self.size + nbytes > self.limit:
+                self.cv.wait()
+            self.items.append((item, nbytes))
+            self.size += nbytes
+            self.peak = max(self.peak, self.size)
+            self.cv.notify_all()
+
+    def get(self, timeout: float):
+        with self.cv:
+            if not self.items and not self.cv.wait_for(lambda: self.items, timeout):
+                return None
+            item, nbytes = self.items.pop(0)
+            self.size -= nbytes
+            self.cv.notify_all()
+            return item
+
+
+class JobRecording:
+    """The recording of one job: its segments, index and sequence state."""
+
+    def __init__(self, root: Path, job: str, cfg: RecorderConfig, report):
+        self.job, self.cfg, self.report = job, cfg, report
+        self.dir = Path(root) / job
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.trackers: dict[str, SeqTracker] = {}
+        self.entries: list[dict] = []
+        self.writer: SegmentWriter | None = None
+        self.opened = 0.0
+        self.last_flush = time.monotonic()
+        self.meta: tuple[bytes, Envelope] | None = None
+        self.pending: dict[tuple[str, int], float] = {}  # (tracker, first missing seq) -> when seen
+        self.lost = 0
+        self.close_at: float | None = None
+        self.next_n = 0
+        self._restore()
+
+    # ---- state across restarts -------------------------------------------------------------
+    def _restore(self) -> None:
+        idx = self.dir / "index.json"
+        if idx.exists():
+            self.entries = json.loads(idx.read_text())["segments"]
+        closed = [e for e in self.entries if e.get("state") == "closed"]
+        if closed:
+            self.trackers = {k: SeqTracker.from_state(v) for k, v in closed[-1]["trackers"].items()}
+        known_closed = {e["file"] for e in closed}
+        files = segments([self.dir]) if any(SEGMENT_RE.match(p.name) for p in self.dir.iterdir()) else []
+        for p in files:
+            self.next_n = max(self.next_n, int(SEGMENT_RE.match(p.name)["n"]) + 1)
+            if p.name in known_closed or ".fill" in p.name:
+                continue
+            rep = FileReport(p)
+            for rec in iter_file(p, rep):  # an unfinished segment: what made it to disk counts
+                self.trackers.setdefault(f"{rec.topic}#{rec.epoch}", SeqTracker()).add(rec.seq)
+                if rec.stream == "meta":
+                    self.meta = (rec.data, Envelope(rec.seq, rec.epoch, -1, rec.publish_time))
+            entry = next((e for e in self.entries if e["file"] == p.name), None)
+            if entry is None:
+                entry = {"file": p.name}
+                self.entries.append(entry)
+            entry.update(state="salvaged", messages=rep.messages, error=rep.error,
+                         trackers={k: t.state() for k, t in self.trackers.items()})
+            self.report("warning", self.job, f"segment {p.name} was left unfinished: {rep.messages} messages salvaged"
+                        + (f" ({rep.error})" if rep.error else ""))
+        if files:
+            write_index(self.dir, self.entries)
+
+    # ---- writing ----------------------------------------------------------------------------
+    def _open(self) -> None:
+        name = segment_name(self.job, self.next_n)
+        self.next_n += 1
+        self.writer = SegmentWriter(self.dir / name, self.job)
+        self.opened = time.monotonic()
+        self.entries.append({"file": name, "state": "open", "opened_ns": time.time_ns()})
+        write_index(self.dir, self.entries)
+        if self.meta is not None:
+            self.writer.write_meta(self.meta[0], self.meta[1], time.time_ns())
+            self.writer.flush()
+
+    def _close(self) -> None:
+        if self.writer is None:
+            return
+        w, self.writer = self.writer, None
+        w.close()
+        self.entries[-1].update(state="closed", closed_ns=time.time_ns(), messages=w.messages, bytes=w.path.stat().st_size,
+                                trackers={k: t.state() for k, t in self.trackers.items()})
+        write_index(self.dir, self.entries)
+
+    def on_message(self, topic: str, stream: str, env: Envelope, payload: bytes) -> None:
+        tkey = f"{topic}#{env.epoch}"
+        tr = self.trackers.setdefault(tkey, SeqTracker())
+        if not tr.add(env.seq):
+            return
+        if self.writer is None:
+            self._open()
+        if stream == "meta":
+            self.meta = (payload, env)
+            if not self.writer.meta_written:
+                self.writer.write_meta(payload, env, time.time_ns())
+            return
+        self.writer.write(topic, stream, env, payload, time.time_ns())
+        if tr.above:
+            for lo, _hi in tr.missing():
+                self.pending.setdefault((tkey, lo), time.monotonic())
+        if stream == "status" and wire.models.Status.decode(payload).state.value in _FINAL:
+            self.close_at = time.monotonic() + self.cfg.close_after_final
+        elif stream == "status":
+            self.close_at = None
+
+    def tick(self, now: float) -> None:
+        self._check_gaps(now)
+        if self.writer is None:
+            return
+        if self.close_at is not None and now >= self.close_at:
+            self.close_at = None
+            self._close()
+            return
+        if self.writer.bytes >= self.cfg.segment_bytes or now - self.opened >= self.cfg.segment_seconds:
+            self._close()
+            self._open()
+        elif now - self.last_flush >= self.cfg.flush_every:
+            self.writer.flush()
+            self.last_flush = now
+
+    def _check_gaps(self, now: float) -> None:
+        for (tkey, lo), since in list(self.pending.items()):
+            tr = self.trackers[tkey]
+            gap = next(((a, b) for a, b in tr.missing() if a <= lo <= b), None)
+            if gap is None:
+                del self.pending[(tkey, lo)]
+            elif now - since >= self.cfg.gap_timeout:
+                del self.pending[(tkey, lo)]
+                tr.abandon(*gap)
+                self.lost += gap[1] - gap[0] + 1
+                self.report("error", self.job, f"LOST {tkey.split('#')[0]} epoch {tkey.split('#')[1]} seq "
+                            f"{gap[0]}..{gap[1]} ({gap[1] - gap[0] + 1} messages): not recovered from the publisher's "
+                            f"cache; probe gaps can be filled with `slosh mcap fill`",
+                            {"topic": tkey.split("#")[0], "epoch": int(tkey.split("#")[1]), "from": gap[0], "to": gap[1]})
+                self.entries[-1].setdefault("gaps", []).append([tkey, gap[0], gap[1]])
+
+    def close(self) -> None:
+        self._close()
+
+
+class Recorder:
+    def __init__(self, cfg: RecorderConfig):
+        self.cfg = cfg
+        self.jobs: dict[str, JobRecording] = {}
+        self.q = ByteQueue(cfg.queue_bytes)
+        self.session: zenoh.Session | None = None
+        self._logged_keys: set[str] = set()
+        self.received = 0
+        self._log_seq = 0
+
+    def report(self, level: str, job: str | None, message: str, data: dict | None = None) -> None:
+        print(f"recorder {level}: {job + ': ' if job else ''}{message}", file=sys.stderr, flush=True)
+        if self.session is not None and job is not None and level in ("warning", "error"):
+            msg = wire.models.Log(level=level, source="recorder", message=message, t_ns=time.time_ns(), data=data or {})
+            self.session.put(wire.key(job, "log", "recorder"), msg.encode(),
+                             attachment=Envelope.now(self._log_seq, 0).pack())
+            self._log_seq += 1
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        self.q.put((str(sample.key_expr), att, payload), len(payload) + 64)
+
+    def _on_miss(self, miss) -> None:
+        print(f"recorder: zenoh detected {miss.nb} missed samples from {miss.source}; recovering", file=sys.stderr)
+
+    def handle(self, key_expr: str, att: bytes | None, payload: bytes) -> None:
+        self.received += 1
+        try:
+            pk = wire.parse(key_expr)
+            if pk.part == "recorder":
+                return  # our own reports: not part of the run's record
+            env = Envelope.unpack(att)
+        except (wire.UnknownKey, EnvelopeError) as err:
+            if key_expr not in self._logged_keys and len(self._logged_keys) < 10_000:
+                self._logged_keys.add(key_expr)
+                print(f"recorder: ignoring {key_expr}: {err}", file=sys.stderr)
+            return
+        if self.cfg.job is not None and pk.job != self.cfg.job:
+            return
+        job = self.jobs.get(pk.job)
+        if job is None:
+            job = self.jobs[pk.job] = JobRecording(self.cfg.out, pk.job, self.cfg, self.report)
+            if job.meta is None and pk.stream != "meta":
+                self._ask_meta(pk.job)
+        job.on_message(key_expr, pk.stream, env, payload)
+
+    def _ask_meta(self, job: str) -> None:
+        def on_reply(reply):
+            if reply.ok is not None:
+                self._on_sample(reply.ok)
+
+        self.session.get(wire.key(job, "meta"), on_reply)
+
+    def run(self, stop: threading.Event, ready=None) -> int:
+        cfg = self.cfg
+        keyexpr = wire.keys.job_keys(cfg.job) if cfg.job else wire.keys.all_jobs()
+        self.session = open_session(cfg.connect, cfg.creds)
+        with self.session:
+            sub = zx.declare_advanced_subscriber(
+                self.session, keyexpr, self._on_sample, history=zx.HistoryConfig(detect_late_publishers=True),
+                recovery=zx.RecoveryConfig(heartbeat=True), subscriber_detection=True)
+            miss = sub.sample_miss_listener(self._on_miss)
+            self.session.get(wire.key(cfg.job, "meta") if cfg.job else wire.keys.all_jobs("meta"),
+                             lambda r: r.ok is not None and self._on_sample(r.ok))
+            print(f"slosh recorder: {keyexpr} -> {cfg.out}", file=sys.stderr, flush=True)
+            if ready is not None:
+                ready()
+            last_tick = time.monotonic()
+            while not stop.is_set():
+                item = self.q.get(timeout=0.2)
+                if item is not None:
+                    self.handle(*item)
+                now = time.monotonic()
+                if now - last_tick >= 0.2:
+                    last_tick = now
+                    for job in self.jobs.values():
+                        job.tick(now)
+            miss.undeclare()
+            sub.undeclare()
+            while (item := self.q.get(timeout=0.0)) is not None:  # what was already received
+                self.handle(*item)
+            for job in self.jobs.values():
+                job.close()
+        return 0
+
+
+def main(cfg: RecorderConfig, stop: threading.Event | None = None, ready=None) -> int:
+    stop = stop or threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return Recorder(cfg).run(stop, ready)

@@ -1,0 +1,238 @@
+"""``slosh mcap verify | export | fill``: what a recording holds, probe samples out of it,
+and probe gaps filled from the run's own ``probes.h5``.
+
+The spec's rule for restarts applies throughout: for each step, the sample of the latest
+epoch counts; samples filled from ``probes.h5`` (channel epoch ``FILL_EPOCH``) count only
+where the recording has none.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from services import wire
+from services.mcapio import FILL_EPOCH, FileReport, RecordingError, SegmentWriter, iter_recording, read_meta, segment_name, segments, SEGMENT_RE
+from services.seqtrack import SeqTracker
+from services.wire import proto
+from services.wire.envelope import Envelope
+from solver.sink import HDF5Sink, ProbeBatch, RunMeta
+
+
+@dataclass
+class StreamReport:
+    topic: str
+    epoch: int
+    tracker: SeqTracker = field(default_factory=SeqTracker)
+
+
+@dataclass
+class Rows:
+    """Probe and motion rows of a recording with the epoch rule applied."""
+
+    step: np.ndarray
+    time: np.ndarray
+    pressure: np.ndarray
+    motion: np.ndarray
+    duplicates: int  # (step, epoch) seen more than once
+    superseded: int  # replaced by a later epoch
+    filled: int  # taken from a fill segment
+
+
+@dataclass
+class VerifyReport:
+    files: list[FileReport]
+    streams: dict[tuple[str, int], StreamReport]
+    rows: Rows
+    missing_steps: np.ndarray
+    mismatch: str | None = None  # against probes.h5, when asked
+
+    @property
+    def snapshots_missing(self) -> int:
+        """Snapshots lost beyond the publisher's cache (it keeps the latest two: they are
+        large, and each run keeps every snapshot in its own ``snapshots/``)."""
+        return sum(b - a + 1 for s in self.streams.values() if "/particles/" in s.topic for a, b in s.tracker.missing())
+
+    @property
+    def ok(self) -> bool:
+        """Every probe sample exactly once, and no other stream with a gap or a duplicate
+        (snapshots lost beyond the cache are reported, not failed: see ``snapshots_missing``)."""
+        def clean(s: StreamReport) -> bool:
+            if s.tracker.duplicates:
+                return False
+            if "/particles/" in s.topic or (s.topic.endswith(("/probes", "/motion")) and self.rows.filled):
+                return True  # judged by snapshots_missing / by the probe steps
+            return not s.tracker.missing()
+
+        return (all(clean(s) for s in self.streams.values()) and self.rows.duplicates == 0
+                and len(self.missing_steps) == 0 and self.mismatch is None)
+
+
+def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None):
+    probe, motion = [], []
+    for rec in iter_recording(paths, files):
+        if rec.epoch != FILL_EPOCH and streams is not None:
+            sr = streams.setdefault((rec.topic, rec.epoch), StreamReport(rec.topic, rec.epoch))
+            if rec.stream == "meta" and sr.tracker.count:  # each segment repeats the meta
+                continue
+            if not sr.tracker.add(rec.seq):
+                if rec.stream in ("probes", "motion"):
+                    continue
+        if rec.stream == "probes":
+            d = proto.decode_probes(rec.data)
+            probe.append((np.full(len(d["step"]), rec.epoch), d["step"], d["time"], d["pressure"]))
+        elif rec.stream == "motion":
+            d = proto.decode_motion(rec.data)
+            motion.append((np.full(len(d["step"]), rec.epoch), d["step"], d["time"], d["dof"]))
+    return probe, motion
+
+
+def _latest(parts: list[tuple], width: int) -> tuple[np.ndarray, ...]:
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, width)), 0, 0, 0
+    epoch = np.concatenate([p[0] for p in parts]).astype(np.int64)
+    step = np.concatenate([p[1] for p in parts])
+    t = np.concatenate([p[2] for p in parts])
+    v = np.concatenate([p[3] for p in parts])
+    rank = np.where(epoch == FILL_EPOCH, -1, epoch)
+    order = np.lexsort((-rank, step))
+    step, rank, t, v = step[order], rank[order], t[order], v[order]
+    first = np.ones(len(step), bool)
+    first[1:] = step[1:] != step[:-1]
+    same = ~first & (rank == np.roll(rank, 1)) & (rank >= 0)
+    return (step[first], rank[first], t[first], v[first], int(same.sum()),
+            int((~first & ~same & (rank >= 0)).sum()), int((rank[first] == -1).sum()))
+
+
+def probe_rows(paths: list[Path], files=None, streams=None) -> Rows:
+    probe, motion = _collect(paths, files, streams)
+    step, _r, t, p, dup, sup, filled = _latest(probe, 0 if not probe else probe[0][3].shape[1])
+    mstep, _mr, _mt, m, *_ = _latest(motion, 6)
+    mot = np.full((len(step), 6), np.nan)
+    if len(mstep):
+        idx = np.searchsorted(mstep, step)
+        ok = (idx < len(mstep)) & (mstep[np.minimum(idx, len(mstep) - 1)] == step)
+        mot[ok] = m[idx[ok]]
+    return Rows(step, t, p, mot, dup, sup, filled)
+
+
+def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
+    files: list[FileReport] = []
+    streams: dict = {}
+    rows = probe_rows(paths, files, streams)
+    meta = read_meta(paths)
+    missing = np.zeros(0, np.int64)
+    if len(rows.step):
+        every = meta.probe_every
+        expected = np.arange(0, rows.step[-1] + 1, every)
+        missing = np.setdiff1d(expected, rows.step)
+    rep = VerifyReport(files, streams, rows, missing)
+    if against is not None:
+        rep.mismatch = compare_with_probes_h5(rows, against)
+    return rep
+
+
+def compare_with_probes_h5(rows: Rows, path: Path) -> str | None:
+    with h5py.File(path, "r", locking=False) as f:
+        step, p = f["step"][()], f["pressure"][()]
+    if not np.array_equal(step, rows.step):
+        only_h5 = np.setdiff1d(step, rows.step)
+        only_rec = np.setdiff1d(rows.step, step)
+        return (f"steps differ from {path}: {len(only_h5)} only in probes.h5, {len(only_rec)} only in the recording")
+    if not np.array_equal(p, rows.pressure):
+        bad = np.argwhere(p != rows.pressure)
+        return f"pressures differ from {path} at {len(bad)} values (first at step {step[bad[0][0]]})"
+    return None
+
+
+def format_report(rep: VerifyReport) -> str:
+    lines = []
+    for f in rep.files:
+        state = "complete" if f.complete else f"UNFINISHED, salvaged ({f.error or 'no footer'})"
+        lines.append(f"{f.path}: {f.messages} messages, {state}")
+    lines.append(f"{'stream':<48} {'epoch':>5} {'messages':>9} {'first':>7} {'last':>7}  gaps / duplicates")
+    for (topic, epoch), s in sorted(rep.streams.items()):
+        t = s.tracker
+        gaps = t.missing()
+        gap_txt = ", ".join(f"{a}..{b}" for a, b in gaps[:5]) + (" ..." if len(gaps) > 5 else "") if gaps else "none"
+        lines.append(f"{topic:<48} {epoch:>5} {t.count:>9} {t.first!s:>7} {t.last!s:>7}  gaps: {gap_txt}; "
+                     f"duplicates: {t.duplicates}")
+    r = rep.rows
+    lines.append(f"probe samples: {len(r.step)} steps after the epoch rule ({r.superseded} superseded by a later "
+                 f"epoch, {r.filled} filled from probes.h5, {r.duplicates} duplicated), missing steps: "
+                 f"{len(rep.missing_steps)}" + (f" (first {rep.missing_steps[:5].tolist()})" if len(rep.missing_steps) else ""))
+    if rep.snapshots_missing:
+        lines.append(f"warning: {rep.snapshots_missing} snapshot messages lost beyond the publisher's cache "
+                     f"(the run's snapshots/ directory has them)")
+    if rep.mismatch is not None:
+        lines.append(f"MISMATCH: {rep.mismatch}")
+    lines.append("verdict: every sample exactly once" if rep.ok else "verdict: INCOMPLETE (see above)")
+    return "\n".join(lines)
+
+
+# ---- export -------------------------------------------------------------------------
+def run_meta(meta: wire.models.Meta) -> RunMeta:
+    return RunMeta(meta.case, meta.case_hash, meta.dims, meta.particles, meta.dt, [p.name for p in meta.probes],
+                   np.array([p.position for p in meta.probes]).reshape(-1, 3),
+                   np.array([p.normal for p in meta.probes]).reshape(-1, 3), meta.epoch, dict(meta.limits))
+
+
+def export(paths: list[Path], to: Path) -> int:
+    meta = read_meta(paths)
+    rows = probe_rows(paths)
+    to = Path(to)
+    if to.suffix == ".csv":
+        with open(to, "w", newline="") as f:
+            f.write(f"# job {meta.job}, case {meta.case_name} ({meta.case_hash}); simulated scale, "
+                    f"lambda = {meta.report_scale}; pressure [Pa], motion [m, m, m, deg, deg, deg]\n")
+            w = csv.writer(f)
+            w.writerow(["step", "time"] + [p.name for p in meta.probes] + ["surge", "sway", "heave", "roll", "pitch", "yaw"])
+            for i in range(len(rows.step)):
+                w.writerow([int(rows.step[i]), repr(float(rows.time[i]))] + [repr(float(x)) for x in rows.pressure[i]]
+                           + [repr(float(x)) for x in rows.motion[i]])
+        return len(rows.step)
+    if to.suffix not in (".h5", ".hdf5"):
+        raise RecordingError(f"--to {to}: give a .h5 or .csv file name")
+    tmp = to.parent / (to.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    sink = HDF5Sink(tmp)
+    sink.on_start(run_meta(meta))
+    for a in range(0, len(rows.step), 65536):
+        b = slice(a, a + 65536)
+        sink.on_probes(ProbeBatch(meta.epoch, rows.step[b], rows.time[b], rows.pressure[b], rows.motion[b]))
+    sink.on_finish({})
+    (tmp / "probes.h5").replace(to)
+    for p in sorted(tmp.rglob("*"), reverse=True):
+        p.rmdir() if p.is_dir() else p.unlink()
+    tmp.rmdir()
+    return len(rows.step)
+
+
+# ---- fill ---------------------------------------------------------------------------
+def fill(job_dir: Path, probes_h5: Path, batch: int = 256) -> int:
+    """Write the probe (and motion) samples of ``probes_h5`` that the recording lacks into a
+    new fill segment of ``job_dir``; the number of steps filled."""
+    job_dir = Path(job_dir)
+    rows = probe_rows([job_dir])
+    meta = read_meta([job_dir])
+    with h5py.File(probes_h5, "r", locking=False) as f:
+        step, t, p, m = f["step"][()], f["time"][()], f["pressure"][()], f["motion"][()]
+        if f.attrs.get("case_hash") != meta.case_hash:
+            raise RecordingError(f"{probes_h5} belongs to case {f.attrs.get('case_hash')}, the recording to {meta.case_hash}")
+    need = ~np.isin(step, rows.step)
+    if not need.any():
+        return 0
+    n = max(int(SEGMENT_RE.match(q.name)["n"]) for q in segments([job_dir])) + 1
+    w = SegmentWriter(job_dir / segment_name(meta.job, n, fill=True), meta.job)
+    idx = np.flatnonzero(need)
+    for seq, a in enumerate(range(0, len(idx), batch)):
+        sel = idx[a:a + batch]
+        env = Envelope(seq, FILL_EPOCH, int(step[sel[0]]), 0)
+        w.write(wire.key(meta.job, "probes"), "probes", env, proto.encode_probes(seq, 0, step[sel], t[sel], p[sel]), 0)
+        w.write(wire.key(meta.job, "motion"), "motion", env, proto.encode_motion(seq, 0, step[sel], t[sel], m[sel]), 0)
+    w.close()
+    return int(need.sum())

@@ -1,0 +1,47 @@
+"""The envelope every message carries as its Zenoh attachment (and, in MCAP, as the
+message's ``sequence``, ``publish_time`` and the channel's ``epoch`` metadata).
+
+``seq`` counts the messages of one stream of one publisher within one restart epoch,
+from 0 without holes: a consumer that sees a jump knows what it missed.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from dataclasses import dataclass
+
+from services.wire.keys import WIRE_VERSION
+
+_FMT = struct.Struct("<4sBBQIqq")
+MAGIC = b"SLSH"
+
+
+class EnvelopeError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Envelope:
+    seq: int
+    epoch: int
+    step: int  # the (first) solver step the message is about, -1 when none
+    pub_ns: int  # wall clock at publication [ns since the Unix epoch]
+
+    def pack(self) -> bytes:
+        return _FMT.pack(MAGIC, WIRE_VERSION[0], WIRE_VERSION[1], self.seq, self.epoch, self.step, self.pub_ns)
+
+    @classmethod
+    def unpack(cls, data: bytes | None) -> "Envelope":
+        if data is None or len(data) != _FMT.size:
+            raise EnvelopeError(f"missing or malformed envelope ({0 if data is None else len(data)} bytes)")
+        magic, major, _minor, seq, epoch, step, pub_ns = _FMT.unpack(data)
+        if magic != MAGIC:
+            raise EnvelopeError("envelope magic is not SLSH")
+        if major != WIRE_VERSION[0]:
+            raise EnvelopeError(f"wire version {major}.x is not {WIRE_VERSION[0]}.x")
+        return cls(seq, epoch, step, pub_ns)
+
+    @classmethod
+    def now(cls, seq: int, epoch: int, step: int = -1) -> "Envelope":
+        return cls(seq, epoch, step, time.time_ns())

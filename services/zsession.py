@@ -1,0 +1,107 @@
+"""Opening Zenoh sessions the same way everywhere: client mode, no multicast scouting,
+user/password authentication against the router, clear errors.
+
+Credentials: ``SLOSH_ZENOH_USER`` / ``SLOSH_ZENOH_PASSWORD`` when set; otherwise the local
+users file that ``slosh router`` generates (``$SLOSH_HOME/zenoh/users.txt``), the first
+user of the role asked for (``operator`` for the gateway, ``member`` for everything else).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+ROLES = ("operator", "member", "router")
+
+
+class ServiceError(RuntimeError):
+    """A service cannot do what it was asked (no router, bad credentials, bad file)."""
+
+
+def slosh_home() -> Path:
+    return Path(os.environ.get("SLOSH_HOME") or Path.home() / ".local" / "share" / "slosh")
+
+
+def default_users_file() -> Path:
+    return slosh_home() / "zenoh" / "users.txt"
+
+
+@dataclass(frozen=True)
+class User:
+    name: str
+    password: str
+    role: str
+
+
+def read_users(path: Path) -> list[User]:
+    """``name:password:role`` lines (``#`` comments); roles operator, member, router."""
+    users = []
+    for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split(":")
+        if len(parts) != 3 or not all(parts) or parts[2] not in ROLES:
+            raise ServiceError(f"{path}:{n}: expected name:password:role with role one of {', '.join(ROLES)}")
+        users.append(User(*parts))
+    if not users:
+        raise ServiceError(f"{path}: no users")
+    return users
+
+
+def write_default_users(path: Path) -> list[User]:
+    """Generate one user per role with random passwords, owner-only permissions."""
+    users = [User(role, secrets.token_urlsafe(18), role) for role in ROLES]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = "# slosh Zenoh users: name:password:role (operator may command jobs; member may not)\n"
+    text += "".join(f"{u.name}:{u.password}:{u.role}\n" for u in users)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    return users
+
+
+@dataclass(frozen=True)
+class Credentials:
+    user: str
+    password: str
+
+
+def credentials(role: str = "member", users_file: Path | None = None) -> Credentials | None:
+    """The credentials this process connects with (None: connect without authentication)."""
+    user, pw = os.environ.get("SLOSH_ZENOH_USER"), os.environ.get("SLOSH_ZENOH_PASSWORD")
+    if user and pw:
+        return Credentials(user, pw)
+    path = users_file or default_users_file()
+    if path.exists():
+        for u in read_users(path):
+            if u.role == role:
+                return Credentials(u.name, u.password)
+    return None
+
+
+def client_config(connect: list[str] | None = None, creds: Credentials | None = None) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("connect/endpoints", json.dumps(connect or [DEFAULT_ENDPOINT]))
+    if creds is not None:
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": creds.user, "password": creds.password}))
+    return c
+
+
+def open_session(connect: list[str] | None = None, creds: Credentials | None = None) -> zenoh.Session:
+    """A client session to the router(s) at ``connect``; ServiceError when none answers."""
+    where = ", ".join(connect or [DEFAULT_ENDPOINT])
+    try:
+        return zenoh.open(client_config(connect, creds))
+    except zenoh.ZError as err:
+        hint = "" if creds else " (no credentials: set SLOSH_ZENOH_USER/PASSWORD or run the router on this host)"
+        raise ServiceError(f"cannot connect to a Zenoh router at {where}{hint}: start one with `slosh router`, "
+                           f"or check the credentials ({err})") from None

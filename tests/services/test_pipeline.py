@@ -1,0 +1,117 @@
+"""End to end over a real router on loopback: solver ranks under mpiexec stream, the
+recorder writes MCAP, and the union of the segments holds every probe sample exactly once,
+equal to probes.h5 bit for bit; the recorder and the solver killed with SIGKILL mid-run."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from services import verify
+from services.mcapio import iter_recording
+from services.wire import models, proto
+
+pytestmark = pytest.mark.mpi
+
+CASE = ["sloshing-2d", "--set", "resolution.H_over_dr=16", "--set", "output.snapshot_every=0.1"]
+
+
+def wait_closed(job_dir: Path, timeout: float = 30.0) -> list[dict]:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        idx = job_dir / "index.json"
+        if idx.exists():
+            segs = json.loads(idx.read_text())["segments"]
+            if segs and segs[-1]["state"] == "closed":
+                return segs
+        time.sleep(0.2)
+    raise AssertionError(f"the recorder did not close {job_dir} within {timeout} s")
+
+
+def streams(job_dir: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for rec in iter_recording([job_dir]):
+        out.setdefault(rec.stream, []).append(rec)
+    return out
+
+
+def test_two_ranks_stream_every_sample_exactly_once(stack, tmp_path):
+    rec_dir = tmp_path / "rec"
+    stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    r = stack.run("run", *CASE, "--set", "time.t_end=0.6", "--out", str(out), "--quiet", "--threads", "1",
+                  "--ranks", "2", "--stream", "--job", "e2e", "--connect", stack.endpoint)
+    assert r.returncode == 0, r.stdout + r.stderr
+    segs = wait_closed(rec_dir / "e2e")
+    rep = verify.verify([rec_dir / "e2e"], against=out / "probes.h5")
+    assert rep.ok, verify.format_report(rep)
+    with h5py.File(out / "probes.h5") as f:
+        assert len(rep.rows.step) == len(f["step"])
+    s = streams(rec_dir / "e2e")
+    n_snap = len(list((out / "snapshots").glob("snapshot_*.h5")))
+    assert n_snap == 7 and len(s["particles"]) == n_snap and len(s["particles_info"]) == n_snap
+    run = json.loads((out / "run.json").read_text())
+    for cloud, info in zip(s["particles"], s["particles_info"]):
+        t, pts = proto.decode_points(cloud.data)
+        i = models.ParticlesInfo.decode(info.data)
+        assert cloud.seq == i.seq and len(pts) == i.points == run["particles"] and abs(t - i.time) < 1e-9
+    statuses = [models.Status.decode(x.data) for x in s["status"]]
+    assert statuses[-1].state.value == "completed" and statuses[-1].step == run["steps"]
+    assert all(st.snapshots_dropped == 0 and st.probe_batches_dropped == 0 for st in statuses)
+    meta = models.Meta.decode(s["meta"][0].data)
+    assert meta.ranks == 2 and meta.job == "e2e" and len(meta.probes) == len(run_probes(out))
+    assert segs[-1]["messages"] == sum(len(v) for v in s.values())
+
+
+def run_probes(out: Path) -> list[str]:
+    with h5py.File(out / "probes.h5") as f:
+        return list(f.attrs["probe_names"])
+
+
+def test_recorder_killed_and_restarted_loses_nothing(stack, tmp_path):
+    rec_dir = tmp_path / "rec"
+    first = stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    solver = stack.start("run", *CASE, "--set", "time.t_end=2.0", "--out", str(out), "--quiet", "--threads", "1",
+                         "--stream", "--job", "k9", "--connect", stack.endpoint, name="solver")
+    time.sleep(4.0)  # numba cache load, then about 2 s of streaming
+    first.popen.send_signal(signal.SIGKILL)
+    first.popen.wait()
+    time.sleep(3.0)  # the solver goes on publishing into the void
+    second = stack.recorder(rec_dir)
+    assert solver.popen.wait(timeout=300) == 0, solver.text()
+    wait_closed(rec_dir / "k9")
+    rep = verify.verify([rec_dir / "k9"], against=out / "probes.h5")
+    assert rep.ok, verify.format_report(rep) + second.text()
+    assert len(rep.files) == 2 and not rep.files[0].complete  # the killed one was salvaged
+    assert "unfinished" in second.text()
+    # snapshots beyond the publisher's 2-deep cache are lost and said so, loudly
+    lost = sum(int(l.split("(")[1].split()[0]) for l in second.text().splitlines() if "LOST" in l and "particles/0 " in l)
+    assert rep.snapshots_missing == lost
+
+
+def test_solver_killed_recording_readable(stack, tmp_path):
+    rec_dir = tmp_path / "rec"
+    recorder = stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    solver = stack.start("run", *CASE, "--set", "time.t_end=5.0", "--out", str(out), "--quiet", "--threads", "1",
+                         "--stream", "--job", "dead", "--connect", stack.endpoint, name="solver")
+    time.sleep(6.0)
+    solver.popen.send_signal(signal.SIGKILL)
+    solver.popen.wait()
+    time.sleep(2.0)
+    rep = verify.verify([rec_dir / "dead"])
+    assert rep.ok and len(rep.rows.step) > 100, verify.format_report(rep)
+    recorder.stop(signal.SIGKILL)  # and a recorder killed too: the file is still salvaged
+    rep2 = verify.verify([rec_dir / "dead"])
+    assert rep2.ok and len(rep2.rows.step) >= len(rep.rows.step)
+    with h5py.File(out / "probes.h5", locking=False) as f:  # what was recorded is what the solver wrote
+        step, p = f["step"][()], f["pressure"][()]
+    k = np.searchsorted(step, rep2.rows.step)
+    assert np.array_equal(step[k], rep2.rows.step) and np.array_equal(p[k], rep2.rows.pressure)
