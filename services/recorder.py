@@ -107,12 +107,13 @@ class JobRecording:
         closed = [e for e in self.entries if e.get("state") == "closed"]
         if closed:
             self.trackers = {k: SeqTracker.from_state(v) for k, v in closed[-1]["trackers"].items()}
-        known_closed = {e["file"] for e in closed}
+        last_closed = int(SEGMENT_RE.match(closed[-1]["file"])["n"]) if closed else -1
         files = segments([self.dir]) if any(SEGMENT_RE.match(p.name) for p in self.dir.iterdir()) else []
         for p in files:
-            self.next_n = max(self.next_n, int(SEGMENT_RE.match(p.name)["n"]) + 1)
-            if p.name in known_closed or ".fill" in p.name:
-                continue
+            n = int(SEGMENT_RE.match(p.name)["n"])
+            self.next_n = max(self.next_n, n + 1)
+            if n <= last_closed or ".fill" in p.name:
+                continue  # already in the trackers of the last closed segment
             rep = FileReport(p)
             for rec in iter_file(p, rep):  # an unfinished segment: what made it to disk counts
                 self.trackers.setdefault(f"{rec.topic}#{rec.epoch}", SeqTracker()).add(rec.seq)
@@ -151,10 +152,16 @@ class JobRecording:
         write_index(self.dir, self.entries)
 
     def on_message(self, topic: str, stream: str, env: Envelope, payload: bytes) -> None:
+        """Record one message (ValueError for a malformed meta or status: not written)."""
         tkey = f"{topic}#{env.epoch}"
         tr = self.trackers.setdefault(tkey, SeqTracker())
         if not tr.add(env.seq):
             return
+        state = None
+        if stream == "meta":
+            wire.models.Meta.decode(payload)
+        elif stream == "status":
+            state = wire.models.Status.decode(payload).state.value
         if self.writer is None:
             self._open()
         if stream == "meta":
@@ -166,10 +173,8 @@ class JobRecording:
         if tr.above:
             for lo, _hi in tr.missing():
                 self.pending.setdefault((tkey, lo), time.monotonic())
-        if stream == "status" and wire.models.Status.decode(payload).state.value in _FINAL:
-            self.close_at = time.monotonic() + self.cfg.close_after_final
-        elif stream == "status":
-            self.close_at = None
+        if state is not None:
+            self.close_at = time.monotonic() + self.cfg.close_after_final if state in _FINAL else None
 
     def tick(self, now: float) -> None:
         self._check_gaps(now)
@@ -251,7 +256,10 @@ class Recorder:
             job = self.jobs[pk.job] = JobRecording(self.cfg.out, pk.job, self.cfg, self.report)
             if job.meta is None and pk.stream != "meta":
                 self._ask_meta(pk.job)
-        job.on_message(key_expr, pk.stream, env, payload)
+        try:
+            job.on_message(key_expr, pk.stream, env, payload)
+        except ValueError as err:  # a malformed body (status/meta are decoded here): keep recording the rest
+            self.report("error", pk.job, f"{key_expr} seq {env.seq}: malformed message ignored: {err}")
 
     def _ask_meta(self, job: str) -> None:
         def on_reply(reply):

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,10 +84,9 @@ class Stack:
         return Credentials(u.name, u.password)
 
 
-@pytest.fixture
-def stack(tmp_path):
-    """A router on a free port with its own SLOSH_HOME (users generated on first start)."""
-    home = tmp_path / "home"
+@contextmanager
+def _stack(tmp: Path):
+    home = tmp / "home"
     home.mkdir()
     env = {**os.environ, "SLOSH_HOME": str(home), "NUMBA_NUM_THREADS": "1", "RERUN_ANALYTICS": "0"}
     env.pop("SLOSH_ZENOH_USER", None)
@@ -94,6 +94,22 @@ def stack(tmp_path):
     st = Stack(f"tcp/127.0.0.1:{free_port()}", home, env, [])
     router = st.start("router", "--listen", st.endpoint, name="router")
     router.wait_for("listening on")
-    yield st
-    for p in reversed(st.procs):
-        p.stop()
+    try:
+        yield st
+    finally:
+        for p in reversed(st.procs):
+            p.stop()
+
+
+@pytest.fixture
+def stack(tmp_path):
+    """A router on a free port with its own SLOSH_HOME (users generated on first start)."""
+    with _stack(tmp_path) as st:
+        yield st
+
+
+@pytest.fixture(scope="module")
+def module_stack(tmp_path_factory):
+    """The same, shared by the tests of one module."""
+    with _stack(tmp_path_factory.mktemp("stack")) as st:
+        yield st

@@ -115,3 +115,27 @@ def test_solver_killed_recording_readable(stack, tmp_path):
         step, p = f["step"][()], f["pressure"][()]
     k = np.searchsorted(step, rep2.rows.step)
     assert np.array_equal(step[k], rep2.rows.step) and np.array_equal(p[k], rep2.rows.pressure)
+
+
+def test_killed_then_resumed_latest_epoch_wins(stack, tmp_path):
+    """Kill -9 after a checkpoint, resume: epoch 1 recomputes steps that epoch 0 already
+    streamed; after the spec's rule the recording equals the (truncated) probes.h5."""
+    rec_dir = tmp_path / "rec"
+    stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    solver = stack.start("run", *CASE, "--set", "time.t_end=1.0", "--set", "output.checkpoint_every=300",
+                         "--out", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ep",
+                         "--connect", stack.endpoint, name="solver")
+    end = time.monotonic() + 120
+    while not list((out / "checkpoints").glob("*.h5")) and time.monotonic() < end:
+        time.sleep(0.1)
+    time.sleep(1.5)  # well past the checkpoint
+    solver.popen.send_signal(signal.SIGKILL)
+    solver.popen.wait()
+    r = stack.run("resume", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ep", "--connect", stack.endpoint)
+    assert r.returncode == 0, r.stderr
+    wait_closed(rec_dir / "ep")
+    rep = verify.verify([rec_dir / "ep"], against=out / "probes.h5")
+    assert rep.ok, verify.format_report(rep)
+    assert rep.rows.superseded > 0, verify.format_report(rep)
+    assert {e for (_t, e) in rep.streams} == {0, 1}

@@ -1,0 +1,122 @@
+"""Replay feeds a subscriber the recorded messages in the recorded order; a recording opens
+in Rerun with the particles decoded as points; bad files give clear errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from services.mcapio import iter_recording
+from services.wire import models
+from services.wire.envelope import Envelope
+from services.zsession import open_session
+from tests.services.test_pipeline import CASE, wait_closed
+
+
+@pytest.fixture(scope="module")
+def stack(module_stack):
+    return module_stack
+
+
+@pytest.fixture(scope="module")
+def recording(stack, tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("recording")
+    rec_dir = tmp_path / "rec"
+    stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    r = stack.run("run", *CASE, "--set", "time.t_end=0.3", "--out", str(out), "--quiet", "--threads", "1",
+                  "--stream", "--job", "orig", "--connect", stack.endpoint)
+    assert r.returncode == 0, r.stderr
+    wait_closed(rec_dir / "orig")
+    return rec_dir / "orig", out
+
+
+def test_replay_same_messages_same_order(stack, recording):
+    job_dir, _out = recording
+    recorded = [(r.topic.split("/", 2)[2], r.seq, r.data) for r in iter_recording([job_dir])]
+    got = []
+    with open_session([stack.endpoint], stack.creds("member")) as s:
+        def on(sample):
+            env = Envelope.unpack(sample.attachment.to_bytes())
+            got.append((str(sample.key_expr).split("/", 2)[2], env.seq, sample.payload.to_bytes()))
+
+        sub = s.declare_subscriber("slosh/again/**", on)
+        time.sleep(0.5)
+        r = stack.run("replay", str(job_dir), "--fast", "--job", "again", "--connect", stack.endpoint)
+        assert r.returncode == 0, r.stderr
+        time.sleep(1.0)
+        sub.undeclare()
+    assert [g[:2] for g in got] == [x[:2] for x in recorded]
+    for (stream, _seq, a), (_s, _q, b) in zip(got, recorded):
+        if stream == "meta":
+            assert models.Meta.decode(a).job == "again"
+            assert models.Meta.decode(a).model_copy(update={"job": "orig"}) == models.Meta.decode(b)
+        else:
+            assert a == b
+
+
+def test_recording_opens_in_rerun_with_points(recording, tmp_path):
+    job_dir, _out = recording
+    seg = sorted(job_dir.glob("*.mcap"))[0]
+    rrd = tmp_path / "rec.rrd"
+    rerun = str(Path(sys.executable).parent / "rerun")
+    env = {"RERUN_ANALYTICS": "0", "PATH": str(Path(sys.executable).parent)}
+    c = subprocess.run([rerun, "mcap", "convert", str(seg), "-o", str(rrd)], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert c.returncode == 0, c.stderr
+    p = subprocess.run([rerun, "rrd", "print", str(rrd)], capture_output=True, text=True, env=env, timeout=120)
+    lines = [l for l in p.stdout.splitlines() if "/slosh/orig/particles/0 " in l and "Points3D:positions" in l]
+    assert lines, p.stdout[-3000:]
+    assert any("slosh.v1.ProbeBatch:message" in l for l in p.stdout.splitlines())
+
+
+def test_bad_files_clear_errors(stack, recording, tmp_path):
+    job_dir, out = recording
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not an mcap file at all\n" * 10)
+    for cmd in (["mcap", "verify", str(junk)], ["mcap", "export", str(junk), "--to", str(tmp_path / "x.h5")],
+                ["replay", str(junk), "--connect", stack.endpoint], ["mcap", "verify", str(tmp_path / "nothing")]):
+        r = stack.run(*cmd)
+        assert r.returncode == 2 and r.stderr.startswith("error: ") and "Traceback" not in r.stderr, (cmd, r.stderr)
+        assert str(junk) in r.stderr or "nothing" in r.stderr
+    seg = sorted(job_dir.glob("*.mcap"))[0]
+    torn = tmp_path / "torn-000000.mcap"
+    torn.write_bytes(seg.read_bytes()[: seg.stat().st_size * 2 // 3])  # a segment cut mid-chunk
+    r = stack.run("mcap", "verify", str(torn))
+    assert r.returncode in (0, 1) and "UNFINISHED, salvaged" in r.stdout, r.stdout + r.stderr
+    r = stack.run("mcap", "export", str(job_dir), "--to", str(tmp_path / "p.txt"))
+    assert r.returncode == 2 and ".h5 or .csv" in r.stderr
+
+
+def test_export_equals_probes_h5(stack, recording, tmp_path):
+    job_dir, out = recording
+    for name in ("x.h5", "x.csv"):
+        r = stack.run("mcap", "export", str(job_dir), "--to", str(tmp_path / name))
+        assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "x.h5") as a, h5py.File(out / "probes.h5") as b:
+        for k in ("step", "time", "pressure", "motion"):
+            assert np.array_equal(a[k][()], b[k][()]), k
+        assert list(a.attrs["probe_names"]) == list(b.attrs["probe_names"])
+    csv = np.loadtxt(tmp_path / "x.csv", delimiter=",", skiprows=2)
+    with h5py.File(out / "probes.h5") as b:
+        assert np.array_equal(csv[:, 2:-6], b["pressure"][()])
+
+
+def test_unknown_keys_ignored_with_a_log_line(stack, recording, tmp_path):
+    rec_dir = tmp_path / "rec2"
+    recorder = stack.recorder(rec_dir)
+    with open_session([stack.endpoint], stack.creds("member")) as s:
+        time.sleep(0.5)
+        s.put("slosh/j1/bogus", b"x", attachment=Envelope.now(0, 0).pack())
+        s.put("slosh/j1/status", b"no envelope")
+        s.put("slosh/j2/status", b"{not json", attachment=Envelope.now(0, 0).pack())
+        time.sleep(1.0)
+    assert recorder.popen.poll() is None
+    assert "ignoring slosh/j1/bogus" in recorder.text() and "ignoring slosh/j1/status" in recorder.text()
+    assert "slosh/j2/status seq 0: malformed message ignored" in recorder.text()
