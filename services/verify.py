@@ -72,7 +72,8 @@ class VerifyReport:
                 and len(self.missing_steps) == 0 and self.mismatch is None)
 
 
-def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None):
+def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None,
+             ends: list | None = None):
     probe, motion = [], []
     for rec in iter_recording(paths, files):
         if rec.epoch != FILL_EPOCH and streams is not None:
@@ -88,6 +89,10 @@ def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: 
         elif rec.stream == "motion":
             d = proto.decode_motion(rec.data)
             motion.append((np.full(len(d["step"]), rec.epoch), d["step"], d["time"], d["dof"]))
+        elif rec.stream == "status" and ends is not None:
+            st = wire.models.Status.decode(rec.data)
+            if st.state.value != "running":
+                ends.append((st.step, st.state.value))
     return probe, motion
 
 
@@ -108,8 +113,8 @@ def _latest(parts: list[tuple], width: int) -> tuple[np.ndarray, ...]:
             int((~first & ~same & (rank >= 0)).sum()), int((rank[first] == -1).sum()))
 
 
-def probe_rows(paths: list[Path], files=None, streams=None) -> Rows:
-    probe, motion = _collect(paths, files, streams)
+def probe_rows(paths: list[Path], files=None, streams=None, ends=None) -> Rows:
+    probe, motion = _collect(paths, files, streams, ends)
     step, _r, t, p, dup, sup, filled = _latest(probe, 0 if not probe else probe[0][3].shape[1])
     mstep, _mr, _mt, m, *_ = _latest(motion, 6)
     mot = np.full((len(step), 6), np.nan)
@@ -123,13 +128,18 @@ def probe_rows(paths: list[Path], files=None, streams=None) -> Rows:
 def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     files: list[FileReport] = []
     streams: dict = {}
-    rows = probe_rows(paths, files, streams)
+    ends: list[tuple[int, str]] = []
+    rows = probe_rows(paths, files, streams, ends)
     meta = read_meta(paths)
-    missing = np.zeros(0, np.int64)
-    if len(rows.step):
-        every = meta.probe_every
-        expected = np.arange(0, rows.step[-1] + 1, every)
-        missing = np.setdiff1d(expected, rows.step)
+    # sampled steps: every probe_every-th up to the last one recorded, or up to where the run
+    # ended when the recording has its final status (a completed run also samples its last step)
+    last = max([int(rows.step[-1])] if len(rows.step) else [-1])
+    if ends:
+        last = max(last, max(s for s, _ in ends))
+    expected = np.arange(0, last + 1, meta.probe_every)
+    if ends and ends[-1][1] == "completed":
+        expected = np.union1d(expected, [ends[-1][0]])
+    missing = np.setdiff1d(expected, rows.step)
     rep = VerifyReport(files, streams, rows, missing)
     if against is not None:
         rep.mismatch = compare_with_probes_h5(rows, against)

@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from services.mcapio import iter_recording
+from services.mcapio import SegmentWriter, iter_recording, segment_name
 from services.wire import models
 from services.wire.envelope import Envelope
 from services.zsession import open_session
@@ -120,3 +120,28 @@ def test_unknown_keys_ignored_with_a_log_line(stack, recording, tmp_path):
     assert recorder.popen.poll() is None
     assert "ignoring slosh/j1/bogus" in recorder.text() and "ignoring slosh/j1/status" in recorder.text()
     assert "slosh/j2/status seq 0: malformed message ignored" in recorder.text()
+
+
+def test_probe_gap_beyond_the_cache_filled_from_probes_h5(stack, recording, tmp_path):
+    """A recording that lost probe batches for good (rewritten here without two of them)
+    verifies as incomplete; `slosh mcap fill` restores them from probes.h5, bit for bit."""
+    job_dir, out = recording
+    holed = tmp_path / "holed" / "orig"
+    holed.mkdir(parents=True)
+    w = SegmentWriter(holed / segment_name("orig", 0), "orig")
+    dropped = 0
+    for rec in iter_recording([job_dir]):
+        if rec.stream in ("probes", "motion") and 1 <= rec.seq <= 2:
+            dropped += rec.stream == "probes"
+            continue
+        w.write(rec.topic, rec.stream, Envelope(rec.seq, rec.epoch, -1, rec.publish_time), rec.data, rec.log_time)
+    w.close()
+    assert dropped == 2
+    r = stack.run("mcap", "verify", str(holed))
+    assert r.returncode == 1 and "INCOMPLETE" in r.stdout and "gaps: 1..2" in r.stdout, r.stdout
+    r = stack.run("mcap", "fill", str(holed), "--probes", str(out / "probes.h5"))
+    assert r.returncode == 0 and "probe samples filled" in r.stdout, r.stdout + r.stderr
+    r = stack.run("mcap", "verify", str(holed), "--against", str(out / "probes.h5"))
+    assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout
+    r = stack.run("mcap", "fill", str(holed), "--probes", str(out / "probes.h5"))
+    assert "nothing to fill" in r.stdout
