@@ -118,18 +118,21 @@ def test_solver_killed_recording_readable(stack, tmp_path):
 
 
 def test_killed_then_resumed_latest_epoch_wins(stack, tmp_path):
-    """Kill -9 after a checkpoint, resume: epoch 1 recomputes steps that epoch 0 already
-    streamed; after the spec's rule the recording equals the (truncated) probes.h5."""
+    """Checkpoint (SIGUSR2), go on streaming, kill -9, resume: epoch 1 recomputes steps that
+    epoch 0 already streamed; after the spec's rule the recording equals the truncated probes.h5."""
     rec_dir = tmp_path / "rec"
     stack.recorder(rec_dir)
     out = tmp_path / "run"
-    solver = stack.start("run", *CASE, "--set", "time.t_end=1.0", "--set", "output.checkpoint_every=300",
-                         "--out", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ep",
-                         "--connect", stack.endpoint, name="solver")
+    solver = stack.start("run", *CASE, "--set", "time.t_end=3.0", "--out", str(out), "--quiet", "--threads", "1",
+                         "--stream", "--job", "ep", "--connect", stack.endpoint, name="solver")
     end = time.monotonic() + 120
+    while not (out / "run.json").exists() and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    solver.popen.send_signal(signal.SIGUSR2)  # checkpoint and go on
     while not list((out / "checkpoints").glob("*.h5")) and time.monotonic() < end:
-        time.sleep(0.1)
-    time.sleep(1.5)  # well past the checkpoint
+        time.sleep(0.05)
+    time.sleep(1.5)  # epoch 0 streams well past the checkpoint
     solver.popen.send_signal(signal.SIGKILL)
     solver.popen.wait()
     r = stack.run("resume", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ep", "--connect", stack.endpoint)
