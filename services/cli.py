@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import time
 from pathlib import Path
 
 from solver import __version__
@@ -94,6 +95,26 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--probes", type=Path, required=True, help="the run's probes.h5")
     p.set_defaults(func=cmd_fill)
 
+    p = sub.add_parser("pot", help="impacts (Peak-Over-Threshold) and the statistics of Tables 4-6")
+    _add_pot_options(p)
+    p.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    p.add_argument("--probe", action="append", help="only these probes in the printed table (repeatable)")
+    p.add_argument("--bootstrap", type=int, default=200, help="resamples for the GPD confidence intervals (0: none)")
+    p.set_defaults(func=cmd_pot)
+
+    p = sub.add_parser("report", help="figures like the paper's and a Markdown summary")
+    _add_pot_options(p)
+    p.set_defaults(func=cmd_report)
+
+    p = svc.add_parser("analytics", help="live impact detection and statistics for every job (or one)")
+    p.add_argument("--job", help="analyse this job only")
+    p.add_argument("--out", type=Path, help="per-job records under this root (default: the run's directory, "
+                   "<out_dir>/analytics, when it is on this host; else $SLOSH_HOME/analytics/<job>)")
+    p.add_argument("--threshold", default="1.25bar", help="P_threshold with a unit, ship scale (default 1.25bar)")
+    p.add_argument("--static", action="append", default=[], metavar="GROUP=MODE")
+    _add_connect(p)
+    p.set_defaults(func=cmd_analytics)
+
     p = sub.add_parser("replay", help="republish a recording onto Zenoh")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
     g = p.add_mutually_exclusive_group()
@@ -104,14 +125,122 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_replay)
 
 
+def _add_pot_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", type=Path, help="a run directory, a probes.h5, or MCAP segments / a recording directory")
+    p.add_argument("--threshold", default="1.25bar", help="P_threshold with a unit (default 1.25bar)")
+    p.add_argument("--scale", choices=("ship", "model"), default="ship", help="the scale of --threshold")
+    p.add_argument("--static", action="append", default=[], metavar="GROUP=MODE",
+                   help="static part subtracted per probe group: hydrostatic (default), lowpass, none; e.g. LC=lowpass, *=none")
+    p.add_argument("--min-separation", type=float, default=1.0, help="declustering window [s, ship scale] (default 1)")
+    p.add_argument("--warmup", type=float, help="[s, simulated] default: the record's")
+    p.add_argument("--out", type=Path, help="where impacts.csv, stats.json (and the report) go")
+
+
+def _pot_settings(args, lam: float | None = None):
+    from services.analytics.core import Settings
+    from services.analytics.offline import InputError, parse_pressure
+
+    thr = parse_pressure(args.threshold)
+    static = {}
+    for item in args.static:
+        if "=" not in item:
+            raise InputError(f"--static {item!r}: GROUP=MODE, e.g. LC=lowpass")
+        g, m = item.split("=", 1)
+        static[g.strip()] = m.strip()
+    if getattr(args, "scale", "ship") == "model":
+        if lam is None:
+            raise InputError("--scale model needs the record's scale")
+        thr *= lam
+    return Settings(threshold_ship_pa=thr, static=static, min_separation_ship=getattr(args, "min_separation", 1.0),
+                    warmup=getattr(args, "warmup", None))
+
+
+def _pot_job(args):
+    from services.analytics import offline
+
+    info, _ = offline.open_record(args.input)
+    settings = _pot_settings(args, info.lam)
+    job = offline.analyse(args.input, settings, getattr(args, "probe", None), progress=_progress(info))
+    return job
+
+
+def _progress(info):
+    last = [0.0]
+
+    def show(t):
+        now = time.monotonic()
+        if sys.stderr.isatty() and now - last[0] > 0.5:
+            last[0] = now
+            sys.stderr.write(f"\r{info.name}: analysed to t = {t:.4g} s (simulated)\x1b[K")
+    return show
+
+
+def _pot_out(args) -> Path:
+    if args.out:
+        return args.out
+    p = args.input if args.input.is_dir() else args.input.parent
+    return p / "analytics"
+
+
+def cmd_pot(args) -> int:
+    from services.analytics import offline, stats
+
+    def go():
+        job = _pot_job(args)
+        rows = job.rows(bootstrap=args.bootstrap)
+        out = _pot_out(args)
+        offline.write_outputs(job, out, rows)
+        shown = [r for r in rows if not args.probe or r.probe in args.probe]
+        if args.format == "table":
+            print(f"# {job.info.name}: {len(job.impacts)} impacts, threshold {job.settings.threshold_ship_pa / 1e5:g} bar "
+                  f"(ship scale, lambda = {job.info.lam:g}); pressures in bar at ship scale; warm-up {job.cfg.warmup:g} s "
+                  f"(simulated) excluded")
+            print(stats.format_table(shown))
+        elif args.format == "csv":
+            print(offline.rows_csv(shown))
+        else:
+            print(offline.rows_json(shown))
+        print(f"impacts and statistics written to {out}/impacts.csv, {out}/stats.json", file=sys.stderr)
+        return 0
+
+    return _service(go)
+
+
+def cmd_report(args) -> int:
+    from services.analytics import report
+
+    def go():
+        job = _pot_job(args)
+        out = _pot_out(args) / "report" if not args.out else args.out
+        path = report.write_report(job, args.input, out)
+        print(f"report written to {path}")
+        return 0
+
+    return _service(go)
+
+
+def cmd_analytics(args) -> int:
+    from services.analytics import service
+    from services.zsession import credentials
+
+    def go():
+        settings = _pot_settings(args)
+        cfg = service.AnalyticsConfig(out=args.out, job=args.job, connect=args.connect, creds=credentials("member"),
+                                      settings=settings)
+        return service.main(cfg)
+
+    return _service(go)
+
+
 def _service(fn):
     """Run a service command; its errors are one clear line and exit 2."""
+    from services.analytics.offline import InputError
     from services.mcapio import RecordingError
     from services.zsession import ServiceError
 
     try:
         return fn()
-    except (ServiceError, RecordingError, OSError) as err:
+    except (ServiceError, RecordingError, InputError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

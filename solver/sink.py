@@ -156,6 +156,8 @@ class HDF5Sink:
             "g": case["fluid"]["g"],
             "c0": case["fluid"]["c0"],
             "fill_height": _fill_height(case),
+            "surface_z": _surface_z(case),
+            "probe_every": case["output"]["probe_every"],
             "warmup": case["time"]["warmup"],
             "report_scale": case["output"]["report_scale"],
             "dims": meta.dims,
@@ -208,6 +210,13 @@ class HDF5Sink:
         if self.file is not None:
             self.file.close()
             self.file = None
+
+
+def _surface_z(case: dict) -> float:
+    """The still-water level in the tank frame [m] (the hydrostatic reference of the analytics)."""
+    t = case["tank"]
+    zmin = 0.0 if t["kind"] == "box" else min(v[1] for v in t["vertices"])
+    return zmin + _fill_height(case)
 
 
 def _fill_height(case: dict) -> float:

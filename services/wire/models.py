@@ -116,12 +116,75 @@ class Control(_Msg):
     by: str = ""
 
 
+class ImpactMsg(_Msg):
+    """One impact, as soon as the analytics closed it. Simulated-scale SI fields, plus the
+    ship-scale figures the reports use (bar, s and ms at ship scale, Froude ``report_scale``)."""
+
+    seq: int  # the impact's index in the job's record (a re-sent impact has the same seq)
+    probe: str
+    epoch: int
+    step: int
+    t_peak: float  # [s]
+    p_max: float  # dynamic peak, capped [Pa]: what the statistics use
+    p_max_raw: float  # [Pa]
+    p_total: float  # [Pa]
+    p_static: float  # [Pa]
+    rise_half: float | None  # [s] from P_max/2
+    decay_half: float | None
+    rise_threshold: float | None  # [s] from P_threshold
+    decay_threshold: float | None
+    duration: float  # [s]
+    flags: list[str]
+    report_scale: float
+    t_peak_ship: float  # [s]
+    p_max_bar_ship: float
+    p_total_bar_ship: float
+    rise_half_ship_ms: float | None
+    rise_threshold_ship_ms: float | None
+
+
+class StatsRow(_Msg):
+    probe: str
+    count: int
+    max: float  # [bar, ship scale]
+    k_ave_3: float
+    k_ave_5: float
+    k_ave_10: float
+    m_ave_3: float
+    m_ave_5: float
+    m_ave_10: float
+    gpd_shape: float | None = None
+    gpd_scale: float | None = None
+    gpd_n: int | None = None
+    p_at_e: float | None = None  # [bar ship] exceeded by one impact in 1/E (E = e_target)
+    p_at_e_ci: tuple[float, float] | None = None
+    mpm_3h: float | None = None  # most probable 3-hour maximum [bar ship]
+    mpm_3h_ci: tuple[float, float] | None = None
+    convergence: float | None = None
+
+
+class StatsMsg(_Msg):
+    """Per-probe statistics of Tables 4-6 (bar, ship scale), about once a second."""
+
+    job: str
+    step: int
+    time: float  # [s] simulated time analysed so far
+    threshold_bar_ship: float
+    warmup: float  # [s, simulated]
+    e_target: float
+    final: bool
+    impacts: int
+    rows: list[StatsRow]
+
+
 MODELS: dict[str, type[_Msg]] = {
     "slosh.v1.Meta": Meta,
     "slosh.v1.Status": Status,
     "slosh.v1.Log": Log,
     "slosh.v1.ParticlesInfo": ParticlesInfo,
     "slosh.v1.Control": Control,
+    "slosh.v1.Impact": ImpactMsg,
+    "slosh.v1.Stats": StatsMsg,
 }
 
 

@@ -1,0 +1,142 @@
+"""``slosh pot``: the same engine over a finished (or running) record: a run directory, a
+``probes.h5``, or MCAP segments / a recording directory."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from dataclasses import asdict
+from pathlib import Path
+from typing import Iterator
+
+import h5py
+
+from services.analytics.core import BAR, JobAnalysis, RecordInfo, Settings
+from services.mcapio import RecordingError, read_meta, segments
+
+CHUNK = 65536
+_UNITS = {"bar": 1e5, "kpa": 1e3, "pa": 1.0, "mpa": 1e6}
+
+
+class InputError(ValueError):
+    pass
+
+
+def parse_pressure(text: str) -> float:
+    """``1.25bar``, ``2.5kPa``, ``125000 Pa`` -> [Pa]; a number without a unit is an error."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?\d+)?)\s*([A-Za-z]+)\s*", text)
+    if not m:
+        raise InputError(f"threshold {text!r}: give a number with a unit, e.g. 1.25bar or 2.5kPa")
+    unit = m[2].lower()
+    if unit not in _UNITS:
+        raise InputError(f"threshold {text!r}: unknown unit {m[2]!r} (bar, kPa, Pa, MPa)")
+    return float(m[1]) * _UNITS[unit]
+
+
+def open_record(path: Path) -> tuple[RecordInfo, Iterator[tuple]]:
+    """(info, batches of (step, time, pressure, epoch)) from a run dir, probes.h5 or MCAP."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file or directory")
+    if path.is_dir() and (path / "probes.h5").exists():
+        path = path / "probes.h5"
+    if path.suffix in (".h5", ".hdf5"):
+        return _from_h5(path)
+    return _from_mcap([path])
+
+
+def _from_h5(path: Path):
+    try:
+        f = h5py.File(path, "r", locking=False)
+    except OSError as err:
+        raise InputError(f"{path}: not a readable HDF5 file ({err})") from None
+    if "pressure" not in f or "step" not in f:
+        f.close()
+        raise InputError(f"{path}: not a probes.h5 (no step/pressure datasets)")
+    try:
+        info = RecordInfo.from_probes_attrs(path.parent.name, f.attrs)
+    except (KeyError, ValueError) as err:
+        f.close()
+        raise InputError(f"{path}: {err}") from None
+    n = f["step"].shape[0]
+    if n == 0:
+        f.close()
+        raise InputError(f"{path}: no probe samples")
+
+    def batches():
+        with f:
+            epoch = int(f.attrs.get("epoch", 0))
+            for a in range(0, n, CHUNK):
+                yield f["step"][a:a + CHUNK], f["time"][a:a + CHUNK], f["pressure"][a:a + CHUNK], epoch
+
+    return info, batches()
+
+
+def _from_mcap(paths: list[Path]):
+    from services.verify import probe_rows  # the restart rule over the whole recording
+
+    try:
+        meta = read_meta(paths)
+        rows = probe_rows(segments(paths))
+    except RecordingError as err:
+        raise InputError(str(err)) from None
+    if len(rows.step) == 0:
+        raise InputError(f"{paths[0]}: the recording has no probe samples")
+    info = RecordInfo.from_meta(meta)
+
+    def batches():
+        for a in range(0, len(rows.step), CHUNK):
+            yield rows.step[a:a + CHUNK], rows.time[a:a + CHUNK], rows.pressure[a:a + CHUNK], meta.epoch
+
+    return info, batches()
+
+
+def analyse(path: Path, settings: Settings, probes: list[str] | None = None, progress=None) -> JobAnalysis:
+    info, batches = open_record(path)
+    if probes:
+        bad = [p for p in probes if p not in info.probes]
+        if bad:
+            raise InputError(f"no probe {bad[0]!r} in {path} (probes: {', '.join(info.probes)})")
+    try:
+        job = JobAnalysis(info, settings)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    for step, t, p, epoch in batches:
+        job.feed(step, t, p, epoch)
+        if progress is not None:
+            progress(float(t[-1]))
+    job.finish()
+    return job
+
+
+def write_outputs(job: JobAnalysis, out: Path, rows) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "impacts.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        f.write(f"# {job.info.name}: impacts, simulated scale SI (s, Pa); lambda = {job.info.lam}; "
+                f"threshold {job.settings.threshold_ship_pa / BAR} bar ship\n")
+        keys = list(asdict(job.impacts[0]).keys()) if job.impacts else ["probe"]
+        w.writerow(keys)
+        for i in job.impacts:
+            d = asdict(i)
+            d["flags"] = " ".join(d["flags"])
+            w.writerow([d[k] for k in keys])
+    msg = job.stats_msg(job.info.name, rows, final=True)
+    (out / "stats.json").write_text(msg.model_dump_json(indent=1) + "\n")
+
+
+def rows_json(rows) -> str:
+    return json.dumps([r.as_dict() for r in rows], indent=1)
+
+
+def rows_csv(rows) -> str:
+    keys = ["probe", "count", "max", "k_ave_3", "k_ave_5", "k_ave_10", "m_ave_3", "m_ave_5", "m_ave_10"]
+    lines = [",".join(keys)]
+    for r in rows:
+        d = r.as_dict()
+        lines.append(",".join(str(d[k]) if k == "probe" or k == "count" else f"{d[k]:.4g}" for k in keys))
+    return "\n".join(lines)
+
+
+__all__ = ["InputError", "analyse", "open_record", "parse_pressure", "write_outputs"]

@@ -1,0 +1,237 @@
+"""``slosh service analytics``: live impact detection for every job (or one).
+
+Per job: the probe stream (advanced subscriber: history on late join / restart, heartbeat
+recovery) feeds the engine of ``core.JobAnalysis``; each impact is published on
+``slosh/<job>/impacts`` as soon as it is closed (its ``seq`` is its index in the job's
+record, so one re-sent after a restart is recognisable), the statistics about once a
+second on ``slosh/<job>/stats``. Memory: the engine keeps a bounded look-back per probe
+and the open impact; beyond that only the impact list grows.
+
+Record and restart: ``impacts.sqlite`` in the job's analytics directory holds the impacts,
+the latest statistics and the engine state, committed together about once a second.
+Restarted, the service loads them and continues after the last analysed step with what
+the publisher's cache still has; a hole beyond the cache is read from the run's
+``probes.h5`` when it is on this host (the ground truth), else reported loudly. When the
+run completes: the final statistics (with bootstrap intervals), ``impacts.csv``,
+``stats.json`` and the report are written there.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+import zenoh
+import zenoh.ext as zx
+
+from services import wire
+from services.analytics import report
+from services.analytics.core import JobAnalysis, RecordInfo, Settings
+from services.analytics.offline import write_outputs
+from services.analytics.store import Store
+from services.wire import models, proto
+from services.wire.envelope import Envelope, EnvelopeError
+from services.zsession import Credentials, open_session, slosh_home
+
+
+@dataclass
+class AnalyticsConfig:
+    out: Path | None = None
+    job: str | None = None
+    connect: list[str] | None = None
+    creds: Credentials | None = None
+    settings: Settings = field(default_factory=Settings)
+    stats_every: float = 1.0  # [s]
+    final_bootstrap: int = 200
+    report: bool = True
+
+
+class LiveJob:
+    def __init__(self, meta: models.Meta, cfg: AnalyticsConfig, session: zenoh.Session, log):
+        self.meta, self.cfg, self.session, self.log = meta, cfg, session, log
+        self.dir = self._directory(meta)
+        self.store = Store(self.dir)
+        self.job = JobAnalysis(RecordInfo.from_meta(meta), cfg.settings)
+        self.impacts_pub = session.declare_publisher(wire.key(meta.job, "impacts"),
+                                                     congestion_control=zenoh.CongestionControl.BLOCK,
+                                                     priority=wire.STREAMS["impacts"].priority)
+        self.stats_pub = session.declare_publisher(wire.key(meta.job, "stats"), priority=wire.STREAMS["stats"].priority)
+        self.pending: list = []
+        self.seq = 0
+        self.stats_seq = 0
+        self.last_stats = 0.0
+        self.final_step: int | None = None
+        self.finished = False
+        state = self.store.get("state")
+        if state is not None:
+            self.job.impacts = self.store.impacts()
+            self.job.engine.restore(state["engine"])
+            self.job.t_last = state["t_last"]
+            self.seq = len(self.job.impacts)
+            self.finished = bool(state.get("finished"))
+            log(f"{meta.job}: resumed from {self.dir} at step {self.job.engine.last_step} ({self.seq} impacts)")
+
+    def _directory(self, meta: models.Meta) -> Path:
+        if self.cfg.out is not None:
+            return self.cfg.out / meta.job
+        run = Path(meta.out_dir) if meta.out_dir else None
+        if run is not None and run.is_dir():
+            return run / "analytics"
+        return slosh_home() / "analytics" / meta.job
+
+    def on_probes(self, d: dict, env: Envelope) -> None:
+        if self.finished:
+            return
+        eng = self.job.engine
+        if d["step"][-1] <= eng.last_step:
+            return
+        expected = eng.last_step + self.meta.probe_every
+        if eng.last_step >= 0 and d["step"][0] > expected:
+            self._fill_hole(expected, int(d["step"][0]))
+        self._publish(self.job.feed(d["step"], d["time"], d["pressure"], d["epoch"]))
+
+    def _fill_hole(self, first: int, upto: int) -> None:
+        """Steps first..upto-1 never reached us (the service was down longer than the cache)."""
+        path = Path(self.meta.out_dir) / "probes.h5" if self.meta.out_dir else None
+        if path is None or not path.exists():
+            self.log(f"{self.meta.job}: ERROR steps {first}..{upto - 1} missing and no probes.h5 here to fill them")
+            return
+        with h5py.File(path, "r", locking=False) as f:
+            step = f["step"][()]
+            sel = np.flatnonzero((step >= first) & (step < upto))
+            if len(sel):
+                sl = slice(sel[0], sel[-1] + 1)
+                self._publish(self.job.feed(step[sl], f["time"][sl], f["pressure"][sl], self.meta.epoch))
+        self.log(f"{self.meta.job}: steps {first}..{upto - 1} read from {path}")
+
+    def _publish(self, new) -> None:
+        for imp in new:
+            msg = self.job.impact_msg(imp, self.seq)
+            self.impacts_pub.put(msg.encode(), attachment=Envelope.now(self.seq, imp.epoch, imp.step).pack())
+            self.seq += 1
+        self.pending.extend(new)
+
+    def tick(self, now: float) -> None:
+        if self.finished or now - self.last_stats < self.cfg.stats_every:
+            return
+        self.last_stats = now
+        if self.final_step is not None and self.job.engine.last_step >= self.final_step:
+            self.finish()
+            return
+        self._commit(self.job.rows(bootstrap=0), final=False)
+
+    def _commit(self, rows, final: bool) -> None:
+        msg = self.job.stats_msg(self.meta.job, rows, final)
+        first = self.seq - len(self.pending)
+        self.store.commit(self.pending, first, {"engine": self.job.engine.state(), "t_last": self.job.t_last,
+                                                "finished": final}, msg.model_dump_json())
+        self.pending = []
+        self.stats_pub.put(msg.encode(), attachment=Envelope.now(self.stats_seq, self.job.engine.epoch,
+                                                                 self.job.engine.last_step).pack())
+        self.stats_seq += 1
+
+    def on_status(self, st: models.Status) -> None:
+        if st.state.value == "completed":
+            self.final_step = st.step
+
+    def finish(self) -> None:
+        self._publish(self.job.finish())
+        rows = self.job.rows(bootstrap=self.cfg.final_bootstrap)
+        self._commit(rows, final=True)
+        self.finished = True
+        if self.cfg.report:
+            src = Path(self.meta.out_dir) / "probes.h5" if self.meta.out_dir else None
+            report.write_report(self.job, src if src is not None and src.exists() else None, self.dir / "report")
+        write_outputs(self.job, self.dir, rows)  # stats.json last: it says the job's record is complete
+        self.log(f"{self.meta.job}: final statistics of {len(self.job.impacts)} impacts written to {self.dir}")
+
+
+class Analytics:
+    def __init__(self, cfg: AnalyticsConfig):
+        self.cfg = cfg
+        self.jobs: dict[str, LiveJob] = {}
+        self.metas: dict[str, models.Meta] = {}
+        self.waiting: dict[str, list] = {}  # probe batches that came before their job's meta
+        self.q: queue.Queue = queue.Queue(maxsize=4096)
+        self.session: zenoh.Session | None = None
+        self._ignored: set[str] = set()
+
+    def log(self, msg: str) -> None:
+        print(f"analytics: {msg}", file=sys.stderr, flush=True)
+
+    def _on_sample(self, sample) -> None:
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        self.q.put((str(sample.key_expr), att, sample.payload.to_bytes()))
+
+    def handle(self, key: str, att: bytes | None, payload: bytes) -> None:
+        try:
+            pk = wire.parse(key)
+            env = Envelope.unpack(att)
+            if self.cfg.job and pk.job != self.cfg.job:
+                return
+            if pk.stream == "meta":
+                if pk.job not in self.metas:
+                    self.metas[pk.job] = models.Meta.decode(payload)
+                    self.jobs[pk.job] = LiveJob(self.metas[pk.job], self.cfg, self.session, self.log)
+                    for item in self.waiting.pop(pk.job, []):
+                        self.handle(*item)
+                return
+            job = self.jobs.get(pk.job)
+            if job is None:
+                if pk.stream == "probes":
+                    self.waiting.setdefault(pk.job, []).append((key, att, payload))
+                    if len(self.waiting[pk.job]) == 1:
+                        self.session.get(wire.key(pk.job, "meta"), lambda r: r.ok is not None and self._on_sample(r.ok))
+                return
+            if pk.stream == "probes":
+                job.on_probes(proto.decode_probes(payload), env)
+            elif pk.stream == "status":
+                job.on_status(models.Status.decode(payload))
+        except (wire.UnknownKey, EnvelopeError, ValueError) as err:
+            if key not in self._ignored and len(self._ignored) < 10_000:
+                self._ignored.add(key)
+                self.log(f"ignoring {key}: {err}")
+
+    def run(self, stop: threading.Event, ready=None) -> int:
+        cfg = self.cfg
+        base = wire.keys.job_keys(cfg.job) if cfg.job else wire.keys.all_jobs()
+        self.session = open_session(cfg.connect, cfg.creds)
+        with self.session:
+            subs = [zx.declare_advanced_subscriber(
+                self.session, k, self._on_sample, history=zx.HistoryConfig(detect_late_publishers=True),
+                recovery=zx.RecoveryConfig(heartbeat=True), subscriber_detection=True)
+                for k in ([base.replace("**", "probes"), base.replace("**", "status")])]
+            self.session.get(base.replace("**", "meta"), lambda r: r.ok is not None and self._on_sample(r.ok))
+            self.log(f"listening on {base.replace('**', 'probes')}")
+            if ready is not None:
+                ready()
+            while not stop.is_set():
+                try:
+                    item = self.q.get(timeout=0.2)
+                    self.handle(*item)
+                except queue.Empty:
+                    pass
+                now = time.monotonic()
+                for j in self.jobs.values():
+                    j.tick(now)
+            for s in subs:
+                s.undeclare()
+            for j in self.jobs.values():
+                if not j.finished:
+                    j._commit(j.job.rows(bootstrap=0), final=False)
+                j.store.close()
+        return 0
+
+
+def main(cfg: AnalyticsConfig, stop: threading.Event | None = None) -> int:
+    stop = stop or threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return Analytics(cfg).run(stop)

@@ -1,0 +1,65 @@
+"""A synthetic run for the analytics tests: the 40 probes and limits of the LNG IW quick
+case, hydrostatic offsets, noise, and known triangular impacts, handed to real sinks
+(the HDF5 sink writes probes.h5, the Zenoh sink streams it) exactly as the run loop does."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from solver import compressibility
+from solver.library import load_case
+from solver.sink import ProbeBatch, RunMeta, Status
+
+CASE = load_case("lng-iw-quick")
+DT = 2e-4  # [s, model]
+
+
+def signals(n_steps: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray, list[tuple[int, float]]]:
+    """(time, pressure[n, 40], impacts as (probe index, peak time)) at the simulated scale."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_steps) * DT
+    c = CASE
+    surface = min(v[1] for v in c.tank.vertices) + c.water.H
+    z = np.array([p.position[2] for p in c.probes])
+    static = c.fluid.rho0 * c.fluid.g * np.maximum(0.0, surface - z)
+    p = static + 150.0 * rng.standard_normal((n_steps, len(z))).clip(-3, 3)
+    hits = []
+    for _ in range(3 * len(z) // 4):
+        j, tp = int(rng.integers(len(z))), float(rng.uniform(0.05, t[-1] - 0.05))
+        amp, rise, decay = rng.uniform(3e3, 1.2e5), rng.uniform(5e-4, 3e-3), rng.uniform(5e-4, 4e-3)
+        up = np.clip((t - (tp - rise)) / rise, 0, 1)
+        down = np.clip(1 - (t - tp) / decay, 0, 1)
+        p[:, j] += np.where(t <= tp, amp * up, amp * down)
+        hits.append((j, tp))
+    return t, p, hits
+
+
+def meta() -> RunMeta:
+    c = CASE
+    lim = compressibility.limits(c)
+    pos = np.array([p.position for p in c.probes])
+    nrm = np.array([p.normal for p in c.probes])
+    return RunMeta(c.resolved_dict(), c.case_hash(), 3, 1000, DT, [p.name for p in c.probes], pos, nrm, 0,
+                   {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
+
+
+def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256) -> None:
+    """on_start, probe batches (paced at ``steps_per_s`` of wall time), status, on_finish."""
+    t, p, _ = signals(n_steps)
+    for s in sinks:
+        s.on_start(meta())
+    t0 = time.monotonic()
+    for a in range(0, n_steps, batch):
+        b = slice(a, min(n_steps, a + batch))
+        steps = np.arange(b.start, b.stop)
+        for s in sinks:
+            s.on_probes(ProbeBatch(0, steps, t[b], p[b], np.zeros((len(steps), 6))))
+        if steps_per_s:
+            time.sleep(max(0.0, t0 + b.stop / steps_per_s - time.monotonic()))
+    st = Status("completed", n_steps - 1, t[-1], DT, t[-1], 0.0, 0.0, 1000, 1, 0.0, 0.0, 0.0, 0.0)
+    for s in sinks:
+        s.on_status(st)
+        s.on_finish({"state": "completed", "steps": n_steps - 1, "simulated_time_s": t[-1], "wall_time_s": 0.0,
+                     "epoch": 0})
