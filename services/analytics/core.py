@@ -143,7 +143,7 @@ class JobAnalysis:
             seq=seq, probe=imp.probe, epoch=imp.epoch, step=imp.step, t_peak=imp.t_peak, p_max=imp.p_max,
             p_max_raw=imp.p_max_raw, p_total=imp.p_total, p_static=imp.p_static, rise_half=imp.rise_half,
             decay_half=imp.decay_half, rise_threshold=imp.rise_threshold, decay_threshold=imp.decay_threshold,
-            duration=imp.duration, flags=imp.flags, report_scale=i.lam, t_peak_ship=imp.t_peak * ts,
+            duration=imp.duration, closed_step=imp.closed_step, flags=imp.flags, report_scale=i.lam, t_peak_ship=imp.t_peak * ts,
             p_max_bar_ship=i.to_bar_ship(imp.p_max), p_total_bar_ship=i.to_bar_ship(imp.p_total),
             rise_half_ship_ms=ms(imp.rise_half), rise_threshold_ship_ms=ms(imp.rise_threshold))
 

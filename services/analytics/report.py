@@ -76,7 +76,8 @@ def _fig_enlarged(job, source, out: Path) -> Path | None:
     imp = max(job.impacts, key=lambda i: i.p_max)
     info, batches = open_record(source)
     j = info.probes.index(imp.probe)
-    w = max(4 * (imp.duration or 0.0), 10 * job.info.dt * job.info.probe_every, 0.02)
+    dt = job.info.dt * job.info.probe_every
+    w = max(4 * imp.duration, 40 * dt)
     tt, pp = [], []
     for step, t, p, _e in batches:
         m = (t >= imp.t_peak - w) & (t <= imp.t_peak + w)
@@ -84,15 +85,19 @@ def _fig_enlarged(job, source, out: Path) -> Path | None:
         pp.append(p[m, j])
     t = np.concatenate(tt) * job.info.time_scale * 1e3
     dyn = (np.concatenate(pp) - imp.p_static) * job.info.lam / BAR
-    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=False)
     tp = imp.t_peak * job.info.time_scale * 1e3
     pmax, thr = job.info.to_bar_ship(imp.p_max_raw), job.settings.threshold_ship_pa / BAR
     for ax, (level, rise, decay, label) in zip(axes, ((pmax / 2, imp.rise_half, imp.decay_half, "P_max/2"),
                                                       (thr, imp.rise_threshold, imp.decay_threshold, "P_threshold"))):
-        ax.plot(t, dyn, "-", lw=1)
+        ts = job.info.time_scale * 1e3
+        left = 4 * max(rise or 0.0, 10 * dt) * ts
+        right = 1.3 * max(decay or 0.0, 10 * dt) * ts
+        keep = (t >= tp - left) & (t <= tp + right)
+        ax.set_xlim(tp - left, tp + right)
+        ax.plot(t[keep], dyn[keep], ".-", lw=1, ms=3)
         ax.axhline(level, color="C1", ls="--", lw=0.8, label=label)
         ax.axhline(pmax, color="C3", ls=":", lw=0.8, label="P_max")
-        ts = job.info.time_scale * 1e3
         if rise is not None:
             ax.axvspan(tp - rise * ts, tp, color="C2", alpha=0.2, label=f"rise {rise * ts:.1f} ms")
         if decay is not None:
@@ -100,7 +105,7 @@ def _fig_enlarged(job, source, out: Path) -> Path | None:
         ax.set_ylabel("P - static [bar, ship]")
         ax.legend(fontsize=8)
     axes[0].set_title(f"Largest impact: {imp.probe} at t = {imp.t_peak * job.info.time_scale:.2f} s (ship scale)")
-    axes[1].set_xlabel("time [ms, ship scale]")
+    axes[1].set_xlabel("time [ms, ship scale] (each panel zoomed to its rise and decay)")
     return _save(fig, out / "enlarged-impact.png")
 
 

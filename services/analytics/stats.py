@@ -4,7 +4,6 @@ in whatever unit they come (the reports use bar at ship scale)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,7 +143,3 @@ def format_table(rows: list[ProbeRow], unit: str = "bar") -> str:
         vals = [str(r.count)] + [f"{r.k_ave[k]:.1f}" for k in K_LIST] + [f"{r.m_ave[m]:.1f}" for m in M_LIST]
         lines.append("  ".join([r.probe.ljust(w)] + [v.rjust(len(h)) for v, h in zip(vals, head[1:])]))
     return "\n".join(lines)
-
-
-def is_finite(x) -> bool:
-    return x is not None and math.isfinite(x)

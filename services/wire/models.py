@@ -134,6 +134,7 @@ class ImpactMsg(_Msg):
     rise_threshold: float | None  # [s] from P_threshold
     decay_threshold: float | None
     duration: float  # [s]
+    closed_step: int  # the step whose sample closed the impact (end of the declustering window)
     flags: list[str]
     report_scale: float
     t_peak_ship: float  # [s]

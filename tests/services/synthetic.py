@@ -16,7 +16,7 @@ CASE = load_case("lng-iw-quick")
 DT = 2e-4  # [s, model]
 
 
-def signals(n_steps: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray, list[tuple[int, float]]]:
+def signals(n_steps: int, seed: int = 3, n_impacts: int | None = None) -> tuple[np.ndarray, np.ndarray, list[tuple[int, float]]]:
     """(time, pressure[n, 40], impacts as (probe index, peak time)) at the simulated scale."""
     rng = np.random.default_rng(seed)
     t = np.arange(n_steps) * DT
@@ -26,7 +26,7 @@ def signals(n_steps: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray, list[t
     static = c.fluid.rho0 * c.fluid.g * np.maximum(0.0, surface - z)
     p = static + 150.0 * rng.standard_normal((n_steps, len(z))).clip(-3, 3)
     hits = []
-    for _ in range(3 * len(z) // 4):
+    for _ in range(3 * len(z) // 4 if n_impacts is None else n_impacts):
         j, tp = int(rng.integers(len(z))), float(rng.uniform(0.05, t[-1] - 0.05))
         amp, rise, decay = rng.uniform(3e3, 1.2e5), rng.uniform(5e-4, 3e-3), rng.uniform(5e-4, 4e-3)
         up = np.clip((t - (tp - rise)) / rise, 0, 1)
@@ -45,9 +45,9 @@ def meta() -> RunMeta:
                    {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
 
 
-def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256) -> None:
+def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256, n_impacts: int | None = None) -> None:
     """on_start, probe batches (paced at ``steps_per_s`` of wall time), status, on_finish."""
-    t, p, _ = signals(n_steps)
+    t, p, _ = signals(n_steps, n_impacts=n_impacts)
     for s in sinks:
         s.on_start(meta())
     t0 = time.monotonic()

@@ -3,6 +3,7 @@ in Rerun with the particles decoded as points; bad files give clear errors."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -145,3 +146,16 @@ def test_probe_gap_beyond_the_cache_filled_from_probes_h5(stack, recording, tmp_
     assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout
     r = stack.run("mcap", "fill", str(holed), "--probes", str(out / "probes.h5"))
     assert "nothing to fill" in r.stdout
+
+
+def test_pot_on_a_recording_equals_pot_on_probes_h5(stack, recording, tmp_path):
+    job_dir, out = recording
+    args = ["--threshold", "20Pa", "--static", "*=lowpass", "--warmup", "0", "--bootstrap", "0"]
+    a = stack.run("pot", str(job_dir), *args, "--format", "json", "--out", str(tmp_path / "a"))
+    b = stack.run("pot", str(out), *args, "--format", "json", "--out", str(tmp_path / "b"))
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    assert a.stdout == b.stdout and sum(r["count"] for r in json.loads(a.stdout)) > 0
+    assert (tmp_path / "a" / "impacts.csv").read_text().splitlines()[1:] == \
+        (tmp_path / "b" / "impacts.csv").read_text().splitlines()[1:]
+    r = stack.run("pot", str(out), "--probe", "nowhere")
+    assert r.returncode == 2 and "no probe 'nowhere'" in r.stderr
