@@ -51,8 +51,15 @@ class GpdFit:
 
 
 def _fit(x: np.ndarray) -> tuple[float, float]:
-    c, _loc, scale = sps.genpareto.fit(x, floc=0.0)
-    return float(c), float(scale)
+    """GPD (location 0) by probability-weighted moments (Hosking & Wallis 1987): closed form,
+    so the bootstrap of 40 probes costs milliseconds; valid for shape < 0.5. Returns (xi, sigma)."""
+    xs = np.sort(x)
+    n = len(xs)
+    a0 = xs.mean()
+    a1 = float(np.sum((n - np.arange(1, n + 1)) / (n - 1) * xs) / n)
+    k = a0 / (a0 - 2 * a1) - 2.0
+    sigma = 2 * a0 * a1 / (a0 - 2 * a1)
+    return float(-k), float(sigma)
 
 
 def _levels(c, scale, u, e_target, n_storm):
@@ -63,7 +70,7 @@ def _levels(c, scale, u, e_target, n_storm):
 
 def gpd(peaks, threshold: float, *, e_target: float = 0.01, impacts_per_storm: float | None = None,
         times=None, bootstrap: int = 200, seed: int = 0, min_n: int = 10) -> GpdFit | None:
-    """Fit a GPD to ``peaks - threshold`` (maximum likelihood, location 0); None below ``min_n``.
+    """Fit a GPD to ``peaks - threshold`` (probability-weighted moments, location 0); None below ``min_n``.
 
     ``impacts_per_storm``: the expected number of impacts in 3 hours (for the most probable
     maximum: the level exceeded once in that many impacts). ``times`` (peak times) orders
