@@ -115,6 +115,29 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     _add_connect(p)
     p.set_defaults(func=cmd_analytics)
 
+    p = svc.add_parser("viewer", help="a job's (or every job's) streams into Rerun (gRPC server, web viewer, .rrd)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--job", help="show this job only")
+    g.add_argument("--all", action="store_true", help="every job (the default)")
+    p.add_argument("--bind", default="127.0.0.1", help="the Rerun server's address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=9876, help="the Rerun gRPC port (default 9876)")
+    p.add_argument("--memory-limit", default="1GiB", help="the Rerun server's memory limit (default 1GiB)")
+    p.add_argument("--web", action="store_true", help="serve the web viewer too")
+    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--rrd", type=Path, metavar="DIR", help="also write DIR/<job>.rrd")
+    p.add_argument("--no-server", action="store_true", help="no Rerun server: only the --rrd files")
+    p.add_argument("--max-points", type=int, default=200_000, help="particles drawn per snapshot (default 200000)")
+    p.add_argument("--pressure-max", type=float, default=10.0, help="top of the colour scale [bar, ship] (default 10)")
+    p.add_argument("--save-blueprint", type=Path, metavar="FILE.rbl", help="write the blueprint and exit")
+    _add_connect(p)
+    p.set_defaults(func=cmd_viewer)
+
+    p = mc.add_parser("to-rrd", help="a recording as a Rerun .rrd (probes, particles, impacts)")
+    p.add_argument("files", nargs="+", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--max-points", type=int, default=0, help="particles per snapshot (0: all)")
+    p.set_defaults(func=cmd_to_rrd)
+
     p = sub.add_parser("replay", help="republish a recording onto Zenoh")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
     g = p.add_mutually_exclusive_group()
@@ -228,6 +251,37 @@ def cmd_analytics(args) -> int:
         cfg = service.AnalyticsConfig(out=args.out, job=args.job, connect=args.connect, creds=credentials("member"),
                                       settings=settings)
         return service.main(cfg)
+
+    return _service(go)
+
+
+def cmd_viewer(args) -> int:
+    from dashboards import blueprint, service
+    from dashboards.bridge import BridgeOptions
+    from services.zsession import credentials
+
+    if args.save_blueprint:
+        print(f"blueprint written to {blueprint.save(args.save_blueprint)}")
+        return 0
+    if args.no_server and not args.rrd:
+        print("error: --no-server needs --rrd DIR (otherwise nothing is shown or kept)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    cfg = service.ViewerConfig(job=args.job, connect=args.connect, creds=credentials("member"), bind=args.bind,
+                               port=args.port, memory_limit=args.memory_limit, web=args.web, web_port=args.web_port,
+                               rrd_dir=args.rrd, grpc=not args.no_server,
+                               opts=BridgeOptions(max_points=args.max_points, vmax_bar=args.pressure_max))
+    return _service(lambda: service.main(cfg))
+
+
+def cmd_to_rrd(args) -> int:
+    from dashboards.bridge import BridgeOptions
+    from dashboards.to_rrd import mcap_to_rrd
+
+    def go():
+        counts = mcap_to_rrd(args.files, args.out, BridgeOptions(max_points=args.max_points))
+        print(f"{args.out}: {counts['particles']} snapshots ({counts['points']} points), {counts['probes']} probe "
+              f"batches, {counts['impacts']} impacts, {counts['status']} status messages")
+        return 0
 
     return _service(go)
 

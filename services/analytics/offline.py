@@ -34,8 +34,11 @@ def parse_pressure(text: str) -> float:
     return float(m[1]) * _UNITS[unit]
 
 
-def open_record(path: Path) -> tuple[RecordInfo, Iterator[tuple]]:
-    """(info, batches of (step, time, pressure, epoch)) from a run dir, probes.h5 or MCAP."""
+def open_record(path: Path | list[Path]) -> tuple[RecordInfo, Iterator[tuple]]:
+    """(info, batches of (step, time, pressure, epoch)) from a run dir, probes.h5 or MCAP
+    (a recording directory, one segment, or a list of segments)."""
+    if isinstance(path, list):
+        return _from_mcap(path)
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file or directory")
@@ -92,7 +95,7 @@ def _from_mcap(paths: list[Path]):
     return info, batches()
 
 
-def analyse(path: Path, settings: Settings, probes: list[str] | None = None, progress=None) -> JobAnalysis:
+def analyse(path: Path | list[Path], settings: Settings, probes: list[str] | None = None, progress=None) -> JobAnalysis:
     info, batches = open_record(path)
     if probes:
         bad = [p for p in probes if p not in info.probes]

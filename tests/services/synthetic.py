@@ -10,7 +10,7 @@ import numpy as np
 
 from solver import compressibility
 from solver.library import load_case
-from solver.sink import ProbeBatch, RunMeta, Status
+from solver.sink import ProbeBatch, RunMeta, Snapshot, Status
 
 CASE = load_case("lng-iw-quick")
 DT = 2e-4  # [s, model]
@@ -45,9 +45,13 @@ def meta() -> RunMeta:
                    {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
 
 
-def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256, n_impacts: int | None = None) -> None:
-    """on_start, probe batches (paced at ``steps_per_s`` of wall time), status, on_finish."""
+def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256, n_impacts: int | None = None,
+         snapshot_every: int = 0, points: int = 1000) -> int:
+    """on_start, probe batches (paced at ``steps_per_s`` of wall time), a snapshot every
+    ``snapshot_every`` batches, status, on_finish; the number of snapshots."""
     t, p, _ = signals(n_steps, n_impacts=n_impacts)
+    rng = np.random.default_rng(11)
+    snaps = 0
     for s in sinks:
         s.on_start(meta())
     t0 = time.monotonic()
@@ -56,6 +60,12 @@ def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256
         steps = np.arange(b.start, b.stop)
         for s in sinks:
             s.on_probes(ProbeBatch(0, steps, t[b], p[b], np.zeros((len(steps), 6))))
+        if snapshot_every and (a // batch) % snapshot_every == 0:
+            snap = Snapshot(0, int(steps[-1]), float(t[b][-1]), np.arange(points), rng.random((points, 3)) * 0.3,
+                            rng.standard_normal((points, 3)), rng.random(points) * 5e3, np.full(points, 1e-6))
+            for s in sinks:
+                s.on_snapshot(snap)
+            snaps += 1
         if steps_per_s:
             time.sleep(max(0.0, t0 + b.stop / steps_per_s - time.monotonic()))
     st = Status("completed", n_steps - 1, t[-1], DT, t[-1], 0.0, 0.0, 1000, 1, 0.0, 0.0, 0.0, 0.0)
@@ -63,3 +73,4 @@ def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256
         s.on_status(st)
         s.on_finish({"state": "completed", "steps": n_steps - 1, "simulated_time_s": t[-1], "wall_time_s": 0.0,
                      "epoch": 0})
+    return snaps
