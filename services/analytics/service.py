@@ -96,6 +96,11 @@ class LiveJob:
         if eng.last_step >= 0 and d["step"][0] > expected:
             self._fill_hole(expected, int(d["step"][0]))
         self._publish(self.job.feed(d["step"], d["time"], d["pressure"], d["epoch"]))
+        self._maybe_finish()
+
+    def _maybe_finish(self) -> None:
+        if not self.finished and self.final_step is not None and self.job.engine.last_step >= self.final_step:
+            self.finish()
 
     def _fill_hole(self, first: int, upto: int) -> None:
         """Steps first..upto-1 never reached us (the service was down longer than the cache)."""
@@ -122,9 +127,6 @@ class LiveJob:
         if self.finished or now - self.last_stats < self.cfg.stats_every:
             return
         self.last_stats = now
-        if self.final_step is not None and self.job.engine.last_step >= self.final_step:
-            self.finish()
-            return
         self._commit(self.job.rows(bootstrap=0), final=False)
 
     def _commit(self, rows, final: bool) -> None:
@@ -140,6 +142,7 @@ class LiveJob:
     def on_status(self, st: models.Status) -> None:
         if st.state.value == "completed":
             self.final_step = st.step
+            self._maybe_finish()
 
     def finish(self) -> None:
         self._publish(self.job.finish())

@@ -31,6 +31,9 @@ class Store:
         self.path = self.dir / "impacts.sqlite"
         self.db = sqlite3.connect(self.path)
         self.db.execute("PRAGMA journal_mode=WAL")
+        # WAL + NORMAL: a commit survives the service being killed (what restart-safety needs);
+        # only a power cut can lose the last commits, which the restart then recomputes
+        self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(SCHEMA)
 
     def impacts(self) -> list[Impact]:

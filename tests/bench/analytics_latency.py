@@ -68,20 +68,29 @@ def main() -> None:
                 for s in subs:
                     s.undeclare()
             peak = peak_rss_mb(ana.pid)
+            t_stop = time.monotonic()
             ana.send_signal(signal.SIGINT)
-            ana.wait(30)
-    lat = []
+            try:
+                ana.wait(60)
+            except subprocess.TimeoutExpired:
+                ana.kill()
+                print(f"the service did not stop within 60 s of SIGINT:\n{log.read_text()[-2000:]}")
+            stop_s = time.monotonic() - t_stop
+    lat, where = [], []
     for closed, t_imp in impacts:
         b = next((b for b in batches if b[0] <= closed <= b[1]), None)
         if b is not None:
             lat.append((t_imp - b[2]) / 1e6)
+            where.append(closed)
     lat = np.array(lat)
+    worst = np.argsort(lat)[::-1][:5]
     print(json.dumps({"steps": n_steps, "steps_per_s": a.steps_per_s, "probes": 40, "probe_batches": len(batches),
                       "impacts": len(impacts), "matched": len(lat),
                       "latency_ms_p50": round(float(np.percentile(lat, 50)), 1) if len(lat) else None,
                       "latency_ms_p99": round(float(np.percentile(lat, 99)), 1) if len(lat) else None,
                       "latency_ms_max": round(float(lat.max()), 1) if len(lat) else None,
-                      "analytics_peak_rss_MB": round(peak, 1)}))
+                      "analytics_peak_rss_MB": round(peak, 1), "stop_s": round(stop_s, 2),
+                      "worst_ms_at_step": [(round(float(lat[i]), 1), int(where[i])) for i in worst]}))
 
 
 if __name__ == "__main__":
