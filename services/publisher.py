@@ -78,6 +78,7 @@ class ZenohSink:
         self.probe_batches_dropped = 0
         self._threads: list[threading.Thread] = []
         self._holders: list = []  # subscribers/queryables kept alive until close
+        self._seq_lock = threading.Lock()
 
     # ---- Sink ------------------------------------------------------------------
     def connect(self) -> None:
@@ -137,8 +138,9 @@ class ZenohSink:
                                             data=data or {}))
 
     def _enqueue(self, stream: str, step: int, item) -> None:
-        seq = self.seq[stream]
-        self.seq[stream] += 1
+        with self._seq_lock:  # the control callback logs from Zenoh's thread
+            seq = self.seq[stream]
+            self.seq[stream] += 1
         try:
             self._q.put((stream, seq, step, item), timeout=self.opts.max_stall)
         except queue.Full:
@@ -211,7 +213,10 @@ class ZenohSink:
     def close(self) -> None:
         if self.session is None:
             return
-        self._q.put(None)
+        try:
+            self._q.put(None, timeout=30.0)
+        except queue.Full:
+            print("warning: the Zenoh publisher did not drain within 30 s; closing anyway", file=sys.stderr)
         with self._snap_cv:
             self._closing = True
             self._snap_cv.notify()
