@@ -138,6 +138,13 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-points", type=int, default=0, help="particles per snapshot (0: all)")
     p.set_defaults(func=cmd_to_rrd)
 
+    p = sub.add_parser("gateway", help="the REST gateway (FastAPI on 127.0.0.1:8080; work in progress, issue 8)")
+    p.add_argument("--data", type=Path, help="jobs, tokens and run directories (default $SLOSH_HOME/gateway)")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--connect", help="Zenoh router for the jobs' streams (default: none, no streaming)")
+    p.set_defaults(func=cmd_gateway)
+
     p = sub.add_parser("replay", help="republish a recording onto Zenoh")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
     g = p.add_mutually_exclusive_group()
@@ -284,6 +291,17 @@ def cmd_to_rrd(args) -> int:
         return 0
 
     return _service(go)
+
+
+def cmd_gateway(args) -> int:
+    import uvicorn
+
+    from gateway.app import Settings, create_app
+    from services.zsession import slosh_home
+
+    s = Settings(data=args.data or slosh_home() / "gateway", host=args.host, port=args.port, connect=args.connect)
+    uvicorn.run(create_app(s), host=s.host, port=s.port, log_level="warning")
+    return 0
 
 
 def _service(fn):

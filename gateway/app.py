@@ -1,0 +1,235 @@
+"""The REST gateway (FastAPI, OpenAPI at /docs, under /v1), shaped after OGC API -
+Processes jobs with the ``paused`` state of GA4GH WES. Depends on the case model and the
+job states, never on solver internals.
+
+Auth: bearer tokens, roles ``viewer`` (read) and ``operator`` (submit, pause, resume,
+cancel), from ``<data>/tokens.json`` (generated owner-only on first start and printed) or
+``SLOSH_GATEWAY_TOKENS`` (``token:role,token:role``); compared in constant time.
+"""
+
+import hmac
+import json
+import os
+import secrets
+import threading
+import uuid
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from gateway.launcher import LocalLauncher
+from gateway.states import ACTIONS, Conflict, after
+from gateway.store import Job, JobStore
+from solver.case import CaseError, build_case
+from solver.library import apply_overrides, builtin_description, builtin_names, load_case
+from solver.states import JobState
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SLOSH_GATEWAY_")
+    data: Path = Path.home() / ".local" / "share" / "slosh" / "gateway"
+    host: str = "127.0.0.1"
+    port: int = 8080
+    tokens: str = ""  # token:role,token:role (else <data>/tokens.json)
+    connect: str | None = None  # Zenoh router for the jobs' streams
+    cores: int | None = None
+    threads: int = 1  # numba threads per rank
+    max_body: int = 1 << 20  # [bytes]
+
+
+def load_tokens(s: Settings, announce=print) -> dict[str, str]:
+    if s.tokens:
+        pairs = [p.split(":", 1) for p in s.tokens.split(",") if p]
+        return {t: r for t, r in pairs}
+    path = s.data / "tokens.json"
+    if not path.exists():
+        s.data.mkdir(parents=True, exist_ok=True)
+        toks = {secrets.token_urlsafe(24): "operator", secrets.token_urlsafe(24): "viewer"}
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            json.dump(toks, f)
+        announce(f"generated API tokens in {path} (owner-only): operator {next(iter(toks))}")
+    return json.loads(path.read_text())
+
+
+# ---- models ----------------------------------------------------------------------------
+class JobCreate(BaseModel):
+    model_config = {"extra": "forbid"}
+    case: str | dict = Field(..., description="a built-in case name or an inline case (the case model)")
+    overrides: list[str] = Field(default_factory=list, max_length=64, description="KEY.PATH=VALUE")
+    ranks: int = Field(1, ge=1, le=256)
+
+
+class Link(BaseModel):
+    href: str
+    rel: str
+
+
+class JobPublic(BaseModel):
+    jobID: str
+    status: JobState
+    case: str
+    ranks: int
+    message: str | None = None
+    created_ns: int
+    updated_ns: int
+    links: list[Link]
+
+
+class JobList(BaseModel):
+    jobs: list[JobPublic]
+    total: int
+    links: list[Link]
+
+
+def public(job: Job) -> JobPublic:
+    base = f"/v1/jobs/{job.id}"
+    links = [Link(href=base, rel="self")] + [Link(href=f"{base}/{a}", rel=a) for a in ACTIONS]
+    return JobPublic(jobID=job.id, status=job.state, case=job.case_name, ranks=job.ranks, message=job.reason,
+                     created_ns=job.created_ns, updated_ns=job.updated_ns, links=links)
+
+
+# ---- the app -----------------------------------------------------------------------------
+def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher) -> FastAPI:
+    s = settings or Settings()
+    store = JobStore(s.data / "jobs.sqlite")
+    launcher = launcher_factory(store, cores=s.cores, connect=s.connect, threads=s.threads)
+    tokens = load_tokens(s)
+    stop = threading.Event()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        launcher.tick()  # reconcile what ran while the gateway was down
+        t = threading.Thread(target=launcher.run_forever, args=(stop,), daemon=True)
+        t.start()
+        yield
+        stop.set()
+
+    app = FastAPI(title="slosh gateway", version="1", lifespan=lifespan)
+
+    def role(request: Request) -> str:
+        auth = request.headers.get("authorization", "")
+        if not auth.lower().startswith("bearer "):
+            raise HTTPException(401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"})
+        given = auth[7:].strip().encode()
+        found = None
+        for tok, r in tokens.items():
+            if hmac.compare_digest(given, tok.encode()):
+                found = r
+        if found is None:
+            raise HTTPException(401, "unknown token", headers={"WWW-Authenticate": "Bearer"})
+        return found
+
+    def operator(r: Annotated[str, Depends(role)]) -> str:
+        if r != "operator":
+            raise HTTPException(403, "this needs the operator role")
+        return r
+
+    Viewer = Annotated[str, Depends(role)]
+    Operator = Annotated[str, Depends(operator)]
+
+    @app.middleware("http")
+    async def limit_size(request: Request, call_next):
+        n = request.headers.get("content-length")
+        if n is not None and (not n.isdigit() or int(n) > s.max_body):
+            return JSONResponse({"detail": f"request body over {s.max_body} bytes"}, status_code=413)
+        return await call_next(request)
+
+    @app.get("/healthz")
+    def healthz() -> dict:
+        return {"status": "ok"}
+
+    cases = APIRouter(prefix="/v1/cases", tags=["cases"])
+
+    @cases.get("")
+    def list_cases(_: Viewer) -> list[dict]:
+        return [{"name": n, "description": builtin_description(n)} for n in builtin_names()]
+
+    @cases.get("/{name}")
+    def get_case(name: str, _: Viewer) -> dict:
+        if name not in builtin_names():
+            raise HTTPException(404, f"no built-in case {name!r}")
+        return load_case(name, []).resolved_dict()
+
+    jobs = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+    def find(job_id: str) -> Job:
+        j = store.get(job_id)
+        if j is None:
+            raise HTTPException(404, f"no job {job_id!r}")
+        return j
+
+    @jobs.post("", status_code=201)
+    def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
+        try:
+            if isinstance(body.case, str):
+                if body.case not in builtin_names():
+                    raise CaseError(f"case: no built-in case {body.case!r}")
+                case = load_case(body.case, body.overrides)
+            else:
+                _check_inline_paths(body.case)
+                case = build_case(apply_overrides(body.case, body.overrides))
+        except (CaseError, ValueError) as err:
+            raise HTTPException(422, str(err)) from None
+        job_id = f"{case.name[:40]}-{uuid.uuid4().hex[:8]}"
+        out = s.data / "jobs" / job_id
+        job = Job(job_id, case.resolved_dict(), case.name, body.ranks, JobState.QUEUED, str(out))
+        store.add(job)
+        response.headers["Location"] = f"/v1/jobs/{job_id}"
+        return public(job)
+
+    @jobs.get("")
+    def list_jobs(_: Viewer, state: JobState | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 50,
+                  offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
+        items, total = store.list(state, limit, offset)
+        return JobList(jobs=[public(j) for j in items], total=total, links=[Link(href="/v1/jobs", rel="self")])
+
+    @jobs.get("/{job_id}")
+    def get_job(job_id: str, _: Viewer) -> JobPublic:
+        return public(find(job_id))
+
+    def act(job_id: str, action: Literal["pause", "resume", "cancel"]) -> JobPublic:
+        with launcher.lock:
+            job = find(job_id)
+            try:
+                target = after(job.state, action)
+            except Conflict as err:
+                raise HTTPException(409, {"detail": str(err), "status": job.state.value}) from None
+            if job.state in (JobState.RUNNING, JobState.PAUSING):
+                launcher.signal(job, launcher.pause_signal() if action == "pause" else launcher.cancel_signal())
+                if action == "pause":
+                    store.update(job_id, state=target)
+            else:
+                store.update(job_id, state=target)
+        return public(find(job_id))
+
+    @jobs.post("/{job_id}/pause")
+    def pause(job_id: str, _: Operator) -> JobPublic:
+        return act(job_id, "pause")
+
+    @jobs.post("/{job_id}/resume")
+    def resume(job_id: str, _: Operator) -> JobPublic:
+        return act(job_id, "resume")
+
+    @jobs.post("/{job_id}/cancel")
+    def cancel(job_id: str, _: Operator) -> JobPublic:
+        return act(job_id, "cancel")
+
+    app.include_router(cases)
+    app.include_router(jobs)
+    app.state.store, app.state.launcher = store, launcher
+    return app
+
+
+def _check_inline_paths(case: dict) -> None:
+    """An inline case may not name files outside the gateway (motion files must be uploaded)."""
+    motion = case.get("motion") or {}
+    layout = case.get("probe_layout") or {}
+    for field, value in (("motion.path", motion.get("path")), ("probe_layout.path", layout.get("path"))):
+        if value is not None:
+            raise ValueError(f"{field}: an inline case cannot name a file on the gateway's host (upload is not built yet)")

@@ -1,0 +1,125 @@
+"""The local launcher: each job is ``slosh run`` (then ``slosh resume``) in its own process
+group, under mpiexec for more than one rank, with a queue and a concurrency limit in cores.
+Pause is SIGUSR1 (checkpoint, exit ``paused``), cancel SIGINT (exit ``cancelled``); the run's
+``run.json`` says how it ended. Processes outlive the gateway; a restarted gateway finds
+them by pid and reconciles from ``run.json`` when they are gone."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from gateway.states import FINAL
+from gateway.store import Job, JobStore
+from solver.library import case_to_toml
+from solver.case import build_case
+from solver.states import JobState as S
+
+SLOSH = str(Path(sys.executable).parent / "slosh")
+_RUN_TO_JOB = {"completed": S.COMPLETED, "paused": S.PAUSED, "cancelled": S.CANCELLED, "failed": S.FAILED}
+
+
+class LocalLauncher:
+    def __init__(self, store: JobStore, cores: int | None = None, connect: str | None = None, threads: int = 1):
+        self.store = store
+        self.cores = cores or os.cpu_count() or 1
+        self.connect = connect
+        self.threads = threads
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.lock = threading.Lock()
+
+    # ---- commands ----------------------------------------------------------------
+    def command(self, job: Job) -> list[str]:
+        out = Path(job.out_dir)
+        if job.resume:
+            cmd = [SLOSH, "resume", str(out)]
+        else:
+            (out / "case.toml").write_text(case_to_toml(build_case(job.case)))
+            cmd = [SLOSH, "run", str(out / "case.toml"), "--out", str(out)]
+        cmd += ["--quiet", "--ranks", str(job.ranks), "--threads", str(self.threads)]
+        if self.connect:
+            cmd += ["--stream", "--job", job.id, "--connect", self.connect]
+        return cmd
+
+    def start(self, job: Job) -> None:
+        out = Path(job.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        log = open(out / "job.log", "a")
+        p = subprocess.Popen(self.command(job), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                             env={**os.environ, "NUMBA_NUM_THREADS": str(self.threads)})
+        self.procs[job.id] = p
+        self.store.update(job.id, state=S.RUNNING, pid=p.pid, reason=None)
+
+    def signal(self, job: Job, sig: int) -> None:
+        if job.pid:
+            try:
+                os.kill(job.pid, sig)  # the slosh process forwards it to mpiexec and the ranks
+            except ProcessLookupError:
+                pass
+
+    # ---- the loop ------------------------------------------------------------------
+    def _alive(self, job: Job) -> bool:
+        p = self.procs.get(job.id)
+        if p is not None:
+            return p.poll() is None
+        if not job.pid:
+            return False
+        try:
+            os.kill(job.pid, 0)
+        except ProcessLookupError:
+            return False
+        try:  # the pid may have been reused after a reboot: check it is our job
+            return job.out_dir in Path(f"/proc/{job.pid}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            return False
+
+    def _ended(self, job: Job) -> None:
+        self.procs.pop(job.id, None)
+        try:
+            run = json.loads((Path(job.out_dir) / "run.json").read_text())
+        except (OSError, ValueError):
+            run = {"state": "failed", "reason": "the run ended without writing run.json"}
+        state = _RUN_TO_JOB.get(run.get("state"), S.FAILED)
+        reason = run.get("reason") if state is not S.COMPLETED else None
+        if run.get("state") == "running":
+            reason = "the run's processes died (see job.log)"
+        self.store.update(job.id, state=state, pid=None, reason=reason, resume=state is S.PAUSED)
+
+    def tick(self) -> None:
+        with self.lock:
+            jobs, _ = self.store.list(limit=10_000)
+            busy = 0
+            for j in jobs:
+                if j.state in (S.RUNNING, S.PAUSING):
+                    if self._alive(j):
+                        busy += j.ranks * self.threads
+                    else:
+                        self._ended(j)
+            for j in sorted((j for j in jobs if j.state is S.QUEUED), key=lambda j: j.created_ns):
+                if busy + j.ranks * self.threads > self.cores and busy > 0:
+                    break
+                self.start(self.store.get(j.id))
+                busy += j.ranks * self.threads
+
+    def run_forever(self, stop: threading.Event, every: float = 0.5) -> None:
+        while not stop.wait(every):
+            try:
+                self.tick()
+            except Exception as err:  # keep reconciling whatever one job does
+                print(f"gateway launcher: {err}", file=sys.stderr)
+
+    def is_final(self, job: Job) -> bool:
+        return job.state in FINAL
+
+    @staticmethod
+    def pause_signal() -> int:
+        return signal.SIGUSR1
+
+    @staticmethod
+    def cancel_signal() -> int:
+        return signal.SIGINT

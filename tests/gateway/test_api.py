@@ -1,0 +1,135 @@
+"""The gateway over a real HTTP server (uvicorn on 127.0.0.1) with real solver runs, and
+every cell of the state x action table."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from gateway.states import ACTIONS, TABLE, Conflict, after
+from solver.states import JobState
+from tests.services.conftest import free_port
+
+OP, VIEW = "op-token-for-tests", "viewer-token-for-tests"
+QUICK = {"case": "sloshing-2d", "overrides": ["resolution.H_over_dr=16", "time.t_end=1.5"]}
+
+
+def test_every_cell_of_the_state_table():
+    for state in JobState:
+        for action in ACTIONS:
+            target = TABLE[state][action]
+            if target is None:
+                with pytest.raises(Conflict, match=f"cannot {action} a job that is {state.value}"):
+                    after(state, action)
+            else:
+                assert after(state, action) == target
+
+
+@pytest.fixture(scope="module")
+def gateway(tmp_path_factory):
+    data = tmp_path_factory.mktemp("gw")
+    port = free_port()
+    env = {**os.environ, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1",
+           "SLOSH_GATEWAY_CORES": "2"}
+    log = open(data / "gateway.log", "w")
+    p = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)],
+                         env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        try:
+            urllib.request.urlopen(base + "/healthz", timeout=1)
+            break
+        except OSError:
+            time.sleep(0.2)
+    yield base, data
+    p.terminate()
+    p.wait(30)
+
+
+def call(base, method, path, body=None, token=OP):
+    req = urllib.request.Request(base + path, method=method, data=None if body is None else json.dumps(body).encode(),
+                                 headers={"Content-Type": "application/json",
+                                          **({"Authorization": f"Bearer {token}"} if token else {})})
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, json.loads(r.read() or b"null"), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"null"), dict(e.headers)
+
+
+def wait_state(base, job, states, timeout=300):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        _, j, _ = call(base, "GET", f"/v1/jobs/{job}", token=VIEW)
+        if j["status"] in states:
+            return j
+        time.sleep(0.3)
+    raise AssertionError(f"job {job} still {j['status']}, not {states}")
+
+
+def test_auth_and_bad_input(gateway):
+    base, _ = gateway
+    assert call(base, "GET", "/v1/jobs", token=None)[0] == 401
+    assert call(base, "GET", "/v1/jobs", token="wrong")[0] == 401
+    assert call(base, "POST", "/v1/jobs", QUICK, token=VIEW)[0] == 403
+    assert call(base, "GET", "/v1/jobs/nope", token=VIEW)[0] == 404
+    code, body, _ = call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "overrides": ["resolution.H_over_dr=-1"]})
+    assert code == 422 and "H_over_dr" in json.dumps(body)
+    code, body, _ = call(base, "POST", "/v1/jobs", {"case": {"name": "x", "tank": {"kind": "boxx"}}})
+    assert code == 422 and "tank" in json.dumps(body)
+    assert call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "ranks": 0})[0] == 422
+    assert call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "bogus": 1})[0] == 422
+    code, body, _ = call(base, "POST", "/v1/jobs", {"case": {"motion": {"kind": "file", "path": "/etc/passwd"}}})
+    assert code == 422 and "motion.path" in json.dumps(body)
+    assert call(base, "GET", "/v1/cases", token=VIEW)[0] == 200
+    assert call(base, "GET", "/v1/cases/sloshing-2d", token=VIEW)[1]["name"] == "sloshing-2d"
+
+
+def test_submit_pause_resume_complete_identical(gateway, tmp_path):
+    base, data = gateway
+    code, job, headers = call(base, "POST", "/v1/jobs", QUICK)
+    assert code == 201 and headers["location"] == f"/v1/jobs/{job['jobID']}" and job["status"] == "queued"
+    jid = job["jobID"]
+    wait_state(base, jid, {"running"})
+    time.sleep(3.0)
+    code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/pause")
+    assert code == 200 and j["status"] == "pausing"
+    assert call(base, "POST", f"/v1/jobs/{jid}/resume")[1]["detail"]["status"] == "pausing"  # 409 while pausing
+    wait_state(base, jid, {"paused"})
+    code, body, _ = call(base, "POST", f"/v1/jobs/{jid}/pause")
+    assert code == 409 and body["detail"]["status"] == "paused"
+    code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
+    assert code == 200 and j["status"] == "queued"
+    j = wait_state(base, jid, {"completed", "failed"})
+    assert j["status"] == "completed", j
+    assert call(base, "POST", f"/v1/jobs/{jid}/cancel")[0] == 409
+    # the paused-and-resumed history equals an uninterrupted run of the same case
+    ref = tmp_path / "ref"
+    r = subprocess.run([str(Path(sys.executable).parent / "slosh"), "run", "sloshing-2d", *sum((["--set", o] for o in QUICK["overrides"]), []),
+                        "--out", str(ref), "--quiet", "--threads", "1"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(data / "jobs" / jid / "probes.h5") as a, h5py.File(ref / "probes.h5") as b:
+        assert np.array_equal(a["step"][()], b["step"][()]) and np.array_equal(a["pressure"][()], b["pressure"][()])
+        assert a.attrs["epoch"] == 1
+
+
+def test_cancel_queued_and_running(gateway):
+    base, _ = gateway
+    jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
+    wait_state(base, jid, {"running"})
+    time.sleep(1.0)
+    assert call(base, "POST", f"/v1/jobs/{jid}/cancel")[0] == 200
+    assert wait_state(base, jid, {"cancelled", "completed", "failed"})["status"] == "cancelled"
+    code, body, _ = call(base, "GET", "/v1/jobs?state=cancelled", token=VIEW)
+    assert code == 200 and any(j["jobID"] == jid for j in body["jobs"])
