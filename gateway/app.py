@@ -11,6 +11,8 @@ import hmac
 import json
 import os
 import secrets
+import shutil
+import sqlite3
 import threading
 import uuid
 from contextlib import asynccontextmanager
@@ -18,12 +20,12 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gateway.launcher import LocalLauncher
-from gateway.states import ACTIONS, Conflict, after
+from gateway.states import ACTIONS, FINAL, Conflict, after
 from gateway.store import Job, JobStore
 from solver.case import CaseError, build_case
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case
@@ -70,6 +72,15 @@ class Link(BaseModel):
     rel: str
 
 
+class Progress(BaseModel):
+    time: float  # [s, simulated]
+    t_end: float
+    fraction: float
+    steps: int
+    steps_per_s: float
+    eta_s: float | None
+
+
 class JobPublic(BaseModel):
     jobID: str
     status: JobState
@@ -78,6 +89,10 @@ class JobPublic(BaseModel):
     message: str | None = None
     created_ns: int
     updated_ns: int
+    progress: Progress | None = None
+    last_checkpoint: int | None = None
+    impacts: int | None = None
+    worst_peak_bar_ship: float | None = None
     links: list[Link]
 
 
@@ -87,11 +102,34 @@ class JobList(BaseModel):
     links: list[Link]
 
 
+def _impact_db(job: Job) -> Path:
+    return Path(job.out_dir) / "analytics" / "impacts.sqlite"
+
+
 def public(job: Job) -> JobPublic:
     base = f"/v1/jobs/{job.id}"
-    links = [Link(href=base, rel="self")] + [Link(href=f"{base}/{a}", rel=a) for a in ACTIONS]
+    links = [Link(href=base, rel="self")] + [Link(href=f"{base}/{a}", rel=a)
+                                             for a in (*ACTIONS, "impacts", "stats", "log", "artifacts")]
+    out = Path(job.out_dir)
+    progress = last_ck = n_imp = worst = None
+    try:
+        st = json.loads((out / "status.json").read_text())
+        progress = Progress(time=st["time"], t_end=st["t_end"], fraction=min(1.0, st["time"] / st["t_end"]) if st["t_end"] else 1.0,
+                            steps=st["step"], steps_per_s=st["steps_per_s"], eta_s=st["eta_s"])
+        last_ck = st["last_checkpoint"]
+    except (OSError, ValueError, KeyError):
+        pass
+    if _impact_db(job).exists():
+        try:
+            with sqlite3.connect(f"file:{_impact_db(job)}?mode=ro", uri=True) as con:
+                n_imp, pmax = con.execute("SELECT count(*), max(p_max) FROM impacts").fetchone()
+            lam = float(job.case["output"]["report_scale"])
+            worst = pmax * lam / 1e5 if pmax is not None else None
+        except sqlite3.Error:
+            pass
     return JobPublic(jobID=job.id, status=job.state, case=job.case_name, ranks=job.ranks, message=job.reason,
-                     created_ns=job.created_ns, updated_ns=job.updated_ns, links=links)
+                     created_ns=job.created_ns, updated_ns=job.updated_ns, progress=progress, last_checkpoint=last_ck,
+                     impacts=n_imp, worst_peak_bar_ship=worst, links=links)
 
 
 # ---- the app -----------------------------------------------------------------------------
@@ -219,6 +257,80 @@ def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher)
     @jobs.post("/{job_id}/cancel")
     def cancel(job_id: str, _: Operator) -> JobPublic:
         return act(job_id, "cancel")
+
+    @jobs.get("/{job_id}/impacts")
+    def impacts(job_id: str, _: Viewer, probe: str | None = None,
+                min_bar: Annotated[float | None, Query(ge=0, description="P_max at least [bar, ship scale]")] = None,
+                limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+        job = find(job_id)
+        db = _impact_db(job)
+        if not db.exists():
+            return {"impacts": [], "total": 0, "note": "no analytics record yet (slosh service analytics)"}
+        lam = float(job.case["output"]["report_scale"])
+        where, args = [], []
+        if probe is not None:
+            where.append("probe = ?")
+            args.append(probe)
+        if min_bar is not None:
+            where.append("p_max >= ?")
+            args.append(min_bar * 1e5 / lam)
+        w = f"WHERE {' AND '.join(where)}" if where else ""
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
+            con.row_factory = sqlite3.Row
+            total = con.execute(f"SELECT count(*) FROM impacts {w}", args).fetchone()[0]
+            rows = [dict(r) for r in con.execute(f"SELECT * FROM impacts {w} ORDER BY seq LIMIT ? OFFSET ?",
+                                                 args + [limit, offset])]
+        for r in rows:
+            r["p_max_bar_ship"] = r["p_max"] * lam / 1e5
+        return {"impacts": rows, "total": total, "scale": "simulated SI (s, Pa) + p_max_bar_ship", "report_scale": lam}
+
+    @jobs.get("/{job_id}/stats")
+    def stats(job_id: str, _: Viewer) -> dict:
+        job = find(job_id)
+        path = Path(job.out_dir) / "analytics" / "stats.json"
+        if path.exists():
+            return json.loads(path.read_text())
+        db = _impact_db(job)
+        if db.exists():
+            with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
+                row = con.execute("SELECT value FROM kv WHERE key = 'stats'").fetchone()
+            if row:
+                return json.loads(row[0])
+        raise HTTPException(404, "no statistics yet (slosh service analytics)")
+
+    @jobs.get("/{job_id}/log")
+    def log(job_id: str, _: Viewer, lines: Annotated[int, Query(ge=1, le=10_000)] = 200) -> dict:
+        path = Path(find(job_id).out_dir) / "job.log"
+        text = path.read_text(errors="replace").splitlines()[-lines:] if path.exists() else []
+        return {"lines": text}
+
+    @jobs.get("/{job_id}/artifacts")
+    def artifacts(job_id: str, _: Viewer) -> dict:
+        out = Path(find(job_id).out_dir)
+        files = [p for p in sorted(out.rglob("*")) if p.is_file() and p.name.endswith((".h5", ".json", ".csv", ".md", ".png",
+                                                                                        ".mcap", ".sqlite", ".log", ".toml"))]
+        return {"artifacts": [{"name": str(p.relative_to(out)), "bytes": p.stat().st_size,
+                               "href": f"/v1/jobs/{job_id}/artifacts/{p.relative_to(out)}"} for p in files]}
+
+    @jobs.get("/{job_id}/artifacts/{name:path}")
+    def artifact(job_id: str, name: str, _: Viewer):
+        out = Path(find(job_id).out_dir).resolve()
+        path = (out / name).resolve()
+        if not path.is_relative_to(out) or not path.is_file():
+            raise HTTPException(404, f"no artifact {name!r} in job {job_id}")
+        return FileResponse(path)
+
+    @jobs.delete("/{job_id}", status_code=204)
+    def dismiss(job_id: str, _: Operator, files: bool = False) -> Response:
+        with launcher.lock:
+            job = find(job_id)
+            if job.state not in FINAL:
+                raise HTTPException(409, {"detail": f"cannot dismiss a job that is {job.state.value}",
+                                          "status": job.state.value})
+            store.delete(job_id)
+            if files:
+                shutil.rmtree(job.out_dir, ignore_errors=True)
+        return Response(status_code=204)
 
     app.include_router(cases)
     app.include_router(jobs)

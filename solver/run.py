@@ -23,7 +23,7 @@ from solver.initial import Particles
 from solver.library import apply_overrides
 from solver.scaling import Froude
 from solver.simulation import Diverged, Simulation
-from solver.sink import HDF5Sink, ProbeBatch, RunMeta, Sink, Snapshot, Status
+from solver.sink import HDF5Sink, ProbeBatch, RunMeta, Sink, Snapshot, Status, StatusFileSink
 from solver.states import RunState
 
 #: probe samples per batch handed to the sinks (and the most a crash can lose from probes.h5)
@@ -362,7 +362,8 @@ def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, pr
     With ``comm`` (more than one MPI rank) the ranks share the particles; rank 0 writes.
     """
     root = comm is None or comm.rank == 0
-    sinks = [HDF5Sink(out, resume_step=resume.step if resume else None)] + list(extra_sinks or []) if root else []
+    sinks = ([HDF5Sink(out, resume_step=resume.step if resume else None), StatusFileSink(out)] + list(extra_sinks or [])
+             if root else [])
     runner = Runner(case, sinks, progress=progress, checkpoint_dir=out / "checkpoints", control=control,
                     resume=resume, comm=comm)
     if root:

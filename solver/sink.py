@@ -6,6 +6,7 @@ later the Zenoh publisher in ``services/``. The solver never imports zenoh, mcap
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -210,6 +211,34 @@ class HDF5Sink:
         if self.file is not None:
             self.file.close()
             self.file = None
+
+
+class StatusFileSink:
+    """``status.json`` in the run directory, rewritten atomically at every status (about
+    1 Hz): what a launcher or the gateway reads for progress without any network."""
+
+    def __init__(self, out_dir: Path):
+        self.path = Path(out_dir) / "status.json"
+
+    def on_start(self, meta: RunMeta) -> None:
+        pass
+
+    def on_probes(self, batch: ProbeBatch) -> None:
+        pass
+
+    def on_snapshot(self, snap: Snapshot) -> None:
+        pass
+
+    def on_status(self, status: Status) -> None:
+        d = {k: getattr(status, k) for k in ("state", "step", "time", "dt", "t_end", "steps_per_s", "particles", "ranks",
+                                             "cpu_efficiency_us", "max_mach", "max_drho", "imbalance", "last_checkpoint")}
+        d["eta_s"] = status.eta_s if np.isfinite(status.eta_s) else None
+        tmp = self.path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(d))
+        tmp.replace(self.path)
+
+    def on_finish(self, summary: dict) -> None:
+        pass
 
 
 def _surface_z(case: dict) -> float:

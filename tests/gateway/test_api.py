@@ -133,3 +133,23 @@ def test_cancel_queued_and_running(gateway):
     assert wait_state(base, jid, {"cancelled", "completed", "failed"})["status"] == "cancelled"
     code, body, _ = call(base, "GET", "/v1/jobs?state=cancelled", token=VIEW)
     assert code == 200 and any(j["jobID"] == jid for j in body["jobs"])
+
+
+def test_results_endpoints_and_dismiss(gateway):
+    base, data = gateway
+    jid = call(base, "POST", "/v1/jobs", QUICK)[1]["jobID"]
+    j = wait_state(base, jid, {"completed", "failed"})
+    assert j["status"] == "completed" and j["progress"]["fraction"] == 1.0 and j["progress"]["steps"] > 0
+    code, arts, _ = call(base, "GET", f"/v1/jobs/{jid}/artifacts", token=VIEW)
+    names = {a["name"] for a in arts["artifacts"]}
+    assert {"probes.h5", "run.json", "status.json", "job.log"} <= names
+    req = urllib.request.Request(base + f"/v1/jobs/{jid}/artifacts/run.json", headers={"Authorization": f"Bearer {VIEW}"})
+    assert json.loads(urllib.request.urlopen(req).read())["state"] == "completed"
+    for bad in ("../jobs.sqlite", "..%2F..%2Fjobs.sqlite", "/etc/passwd", "nope.h5"):
+        assert call(base, "GET", f"/v1/jobs/{jid}/artifacts/{bad}", token=VIEW)[0] == 404, bad
+    assert "lines" in call(base, "GET", f"/v1/jobs/{jid}/log?lines=5", token=VIEW)[1]
+    assert call(base, "GET", f"/v1/jobs/{jid}/impacts", token=VIEW)[1]["total"] == 0
+    assert call(base, "GET", f"/v1/jobs/{jid}/stats", token=VIEW)[0] == 404
+    assert call(base, "DELETE", f"/v1/jobs/{jid}", token=VIEW)[0] == 403
+    assert call(base, "DELETE", f"/v1/jobs/{jid}?files=true")[0] == 204
+    assert call(base, "GET", f"/v1/jobs/{jid}", token=VIEW)[0] == 404 and not (data / "jobs" / jid).exists()
