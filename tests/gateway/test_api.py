@@ -153,3 +153,35 @@ def test_results_endpoints_and_dismiss(gateway):
     assert call(base, "DELETE", f"/v1/jobs/{jid}", token=VIEW)[0] == 403
     assert call(base, "DELETE", f"/v1/jobs/{jid}?files=true")[0] == 204
     assert call(base, "GET", f"/v1/jobs/{jid}", token=VIEW)[0] == 404 and not (data / "jobs" / jid).exists()
+
+
+def start_gateway(data: Path, port: int) -> subprocess.Popen:
+    env = {**os.environ, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1"}
+    p = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)],
+                         env=env, stdout=open(data / f"gateway-{time.monotonic_ns()}.log", "w"), stderr=subprocess.STDOUT)
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
+            return p
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError("the gateway did not start")
+
+
+def test_gateway_killed_mid_run_job_completes(tmp_path):
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    g = start_gateway(tmp_path, port)
+    jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=4"]})[1]["jobID"]
+    wait_state(base, jid, {"running"})
+    g.kill()  # SIGKILL: the run goes on in its own process group
+    g.wait()
+    time.sleep(2.0)
+    g = start_gateway(tmp_path, port)
+    try:
+        assert call(base, "GET", f"/v1/jobs/{jid}", token=VIEW)[1]["status"] == "running"
+        assert wait_state(base, jid, {"completed", "failed"})["status"] == "completed"
+    finally:
+        g.terminate()
+        g.wait(30)
