@@ -1,5 +1,5 @@
 # The whole set-up on a fresh machine with Python 3.11+ and pip:
-#   make demo   - installs, then runs the 2D quick sloshing case end to end
+#   make demo   - installs, starts the stack, runs the 2D SW quick LNG case through the API
 #   make test   - installs, then runs the test suite
 PYTHON ?= python3
 VENV := .venv
@@ -19,8 +19,12 @@ $(STAMP): pyproject.toml deploy/system-packages.txt
 	$(BIN)/slosh warm-cache
 	@touch $(STAMP)
 
+# The stack (router, recorder, analytics, viewer, gateway) on 127.0.0.1, the 2D SW quick case
+# submitted through the REST API, its progress, then the impact table; the stack stays up.
 demo: install
-	$(BIN)/slosh run sloshing-2d --out demo-out
+	$(BIN)/slosh up --data demo-stack
+	$(BIN)/slosh submit lng-sw-2d-quick --wait --data demo-stack
+	@echo "the stack is still up (viewer, API); stop it with: $(BIN)/slosh down --data demo-stack"
 
 test: install
 	$(BIN)/python -m pytest -q
@@ -29,4 +33,5 @@ bench: install
 	$(BIN)/slosh bench --dims 3
 
 clean:
-	rm -rf $(VENV) demo-out
+	-$(BIN)/slosh down --data demo-stack
+	rm -rf $(VENV) demo-out demo-stack

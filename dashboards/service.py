@@ -16,6 +16,9 @@ per stream and printed every 10 s.
 from __future__ import annotations
 
 import collections
+import contextlib
+import ctypes
+import os
 import signal
 import socket
 import subprocess
@@ -27,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+import rerun_cli
 import zenoh.ext as zx
 
 from dashboards.blueprint import APP_ID
@@ -54,13 +58,14 @@ class ViewerConfig:
 
 
 def start_server(cfg: ViewerConfig) -> subprocess.Popen:
-    exe = Path(sys.executable).parent / "rerun"
+    # the binary itself (not the `rerun` entry-point script, which would leave it orphaned when stopped)
+    exe = Path(rerun_cli.__file__).parent / "rerun"
     cmd = [str(exe), "--serve-web" if cfg.web else "--serve-grpc", "--bind", cfg.bind, "--port", str(cfg.port),
            "--server-memory-limit", cfg.memory_limit]
     if cfg.web:
         cmd += ["--web-viewer-port", str(cfg.web_port)]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={"RERUN_ANALYTICS": "0",
-                                                                                        "PATH": str(exe.parent)})
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+                         preexec_fn=_die_with_parent, env={"RERUN_ANALYTICS": "0", "PATH": str(exe.parent)})
     end = time.monotonic() + 30
     while time.monotonic() < end:
         if p.poll() is not None:
@@ -72,6 +77,21 @@ def start_server(cfg: ViewerConfig) -> subprocess.Popen:
             time.sleep(0.1)
     p.kill()
     raise ServiceError(f"the Rerun server did not listen on {cfg.bind}:{cfg.port} within 30 s")
+
+
+def _die_with_parent() -> None:
+    """Linux: the server gets SIGTERM if the bridge dies, even by SIGKILL (no orphan)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def stop_server(p: subprocess.Popen) -> None:
+    try:
+        os.killpg(p.pid, signal.SIGTERM)
+        p.wait(10)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
 
 
 class Viewer:
@@ -181,8 +201,7 @@ class Viewer:
                       f"counts {({j: b.counts for j, b in self.bridges.items()})}", file=sys.stderr, flush=True)
         finally:
             if server is not None:
-                server.terminate()
-                server.wait(10)
+                stop_server(server)
         return 0
 
 

@@ -145,6 +145,33 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect", help="Zenoh router for the jobs' streams (default: none, no streaming)")
     p.set_defaults(func=cmd_gateway)
 
+    p = sub.add_parser("up", help="start the whole stack on this machine (router, recorder, analytics, viewer, gateway)")
+    p.add_argument("--data", type=Path, help="the stack's data directory (default $SLOSH_HOME)")
+    p.add_argument("--foreground", action="store_true", help="run the supervisor in this process")
+    p.set_defaults(func=cmd_up)
+    p = sub.add_parser("down", help="stop the stack")
+    p.add_argument("--data", type=Path)
+    p.set_defaults(func=cmd_down)
+    p = sub.add_parser("submit", help="submit a case to the stack's gateway")
+    p.add_argument("case")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--ranks", type=int, default=1)
+    p.add_argument("--wait", action="store_true", help="follow its progress until it ends")
+    p.add_argument("--data", type=Path)
+    p.set_defaults(func=cmd_submit)
+    p = sub.add_parser("jobs", help="list the stack's jobs")
+    p.add_argument("--data", type=Path)
+    p.set_defaults(func=cmd_jobs)
+    for action in ("pause", "cancel", "wait"):
+        p = sub.add_parser(action, help=f"{action} a job of the stack")
+        p.add_argument("job")
+        p.add_argument("--data", type=Path)
+        p.set_defaults(func=cmd_job_action, action=action)
+    # `slosh resume DIR` continues a run directory; `slosh resume JOB_ID` asks the stack's gateway
+    p = sub.choices["resume"]
+    p.add_argument("--data", type=Path, help="the stack's data directory, when resuming a job by its id")
+    p.set_defaults(func=_resume_dir_or_job(p.get_default("func")))
+
     p = sub.add_parser("replay", help="republish a recording onto Zenoh")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
     g = p.add_mutually_exclusive_group()
@@ -302,6 +329,78 @@ def cmd_gateway(args) -> int:
     s = Settings(data=args.data or slosh_home() / "gateway", host=args.host, port=args.port, connect=args.connect)
     uvicorn.run(create_app(s), host=s.host, port=s.port, log_level="warning")
     return 0
+
+
+def _stack_data(args) -> Path:
+    from services.zsession import slosh_home
+
+    return (args.data or slosh_home()).resolve()
+
+
+def cmd_up(args) -> int:
+    from services import stack
+
+    cfg = stack.StackConfig(_stack_data(args))
+    return _service(lambda: stack.supervise(cfg) if args.foreground else stack.up(cfg))
+
+
+def cmd_down(args) -> int:
+    from services import stack
+
+    return _service(lambda: stack.down(stack.StackConfig(_stack_data(args))))
+
+
+def cmd_submit(args) -> int:
+    from services import stack
+
+    def go():
+        data = _stack_data(args)
+        j = stack.api(data, "POST", "/v1/jobs", {"case": args.case, "overrides": args.overrides, "ranks": args.ranks})
+        print(f"submitted {j['jobID']}")
+        if args.wait:
+            j = stack.wait(data, j["jobID"])
+            if j["status"] == "completed":
+                print(stack.results(data, j["jobID"]))
+            return 0 if j["status"] == "completed" else EXIT_INCOMPLETE
+        return 0
+
+    return _service(go)
+
+
+def cmd_jobs(args) -> int:
+    from services import stack
+
+    def go():
+        for j in stack.api(_stack_data(args), "GET", "/v1/jobs?limit=100")["jobs"]:
+            print(stack.line(j))
+        return 0
+
+    return _service(go)
+
+
+def _resume_dir_or_job(resume_dir):
+    def cmd(args) -> int:
+        if args.dir.is_dir():
+            return resume_dir(args)
+        args.job, args.action = str(args.dir), "resume"
+        return cmd_job_action(args)
+
+    return cmd
+
+
+def cmd_job_action(args) -> int:
+    from services import stack
+
+    def go():
+        data = _stack_data(args)
+        if args.action == "wait":
+            j = stack.wait(data, args.job)
+        else:
+            j = stack.api(data, "POST", f"/v1/jobs/{args.job}/{args.action}")
+        print(stack.line(j))
+        return 0
+
+    return _service(go)
 
 
 def _service(fn):

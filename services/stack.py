@@ -1,0 +1,210 @@
+"""``slosh up`` / ``slosh down``: the whole stack on one machine with embedded defaults
+(Python router, recorder, analytics, viewer bridge, gateway with the local launcher and
+SQLite, everything on 127.0.0.1), supervised: a service that dies is restarted. The data
+directory holds everything (``SLOSH_HOME`` of the services): Zenoh users, recordings, the
+gateway's jobs and tokens, and ``stack.json`` (pid, URLs, log files).
+
+Thin REST clients: ``slosh submit``, ``slosh jobs``, ``slosh pause|resume|cancel ID``,
+``slosh wait ID``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+
+from services.zsession import ServiceError
+
+SLOSH = str(Path(sys.executable).parent / "slosh")
+ROUTER, GATEWAY, GRPC, WEB = 7447, 8080, 9876, 9090
+
+
+@dataclass
+class StackConfig:
+    data: Path
+    router_port: int = ROUTER
+    gateway_port: int = GATEWAY
+    grpc_port: int = GRPC
+    web_port: int = WEB
+
+
+def services(cfg: StackConfig) -> list[tuple[str, list[str]]]:
+    ep = f"tcp/127.0.0.1:{cfg.router_port}"
+    return [
+        ("router", ["router", "--listen", ep]),
+        ("recorder", ["service", "recorder", "--out", str(cfg.data / "recordings"), "--connect", ep]),
+        ("analytics", ["service", "analytics", "--connect", ep]),
+        ("viewer", ["service", "viewer", "--web", "--port", str(cfg.grpc_port), "--web-port", str(cfg.web_port),
+                    "--connect", ep]),
+        ("gateway", ["gateway", "--data", str(cfg.data / "gateway"), "--port", str(cfg.gateway_port), "--connect", ep]),
+    ]
+
+
+def supervise(cfg: StackConfig) -> int:
+    """The supervisor (``slosh up --foreground``): start, restart what dies, stop on SIGTERM."""
+    cfg.data.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "SLOSH_HOME": str(cfg.data), "RERUN_ANALYTICS": "0"}
+    stopping = []
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stopping.append(1))
+    procs: dict[str, subprocess.Popen] = {}
+    restarts = {name: 0 for name, _ in services(cfg)}
+
+    def start(name, args):
+        log = open(cfg.data / f"{name}.log", "a")
+        procs[name] = subprocess.Popen([SLOSH, *args], stdout=log, stderr=subprocess.STDOUT, env=env)
+
+    for name, args in services(cfg):
+        start(name, args)
+        time.sleep(1.0 if name == "router" else 0.2)
+    while not stopping:
+        time.sleep(0.5)
+        for name, args in services(cfg):
+            if procs[name].poll() is not None and not stopping:
+                restarts[name] += 1
+                print(f"slosh up: {name} exited ({procs[name].returncode}); restart {restarts[name]}", file=sys.stderr)
+                start(name, args)
+    for name, _ in reversed(services(cfg)):
+        p = procs[name]
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return 0
+
+
+def up(cfg: StackConfig) -> int:
+    state = cfg.data / "stack.json"
+    if state.exists() and _alive(json.loads(state.read_text())["pid"]):
+        print(f"the stack is already up ({state}); `slosh down --data {cfg.data}` stops it")
+        return 0
+    cfg.data.mkdir(parents=True, exist_ok=True)
+    p = subprocess.Popen([SLOSH, "up", "--foreground", "--data", str(cfg.data)], start_new_session=True,
+                         stdout=open(cfg.data / "stack.log", "a"), stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{cfg.gateway_port}"
+    end = time.monotonic() + 120
+    while time.monotonic() < end:
+        try:
+            urllib.request.urlopen(base + "/healthz", timeout=1)
+            break
+        except OSError:
+            if p.poll() is not None:
+                raise ServiceError(f"the stack exited: see {cfg.data / 'stack.log'}") from None
+            time.sleep(0.3)
+    else:
+        raise ServiceError(f"the gateway did not answer within 120 s: see {cfg.data}/*.log")
+    info = {"pid": p.pid, "gateway": base, "docs": base + "/docs",
+            "rerun": f"rerun+http://127.0.0.1:{cfg.grpc_port}/proxy",
+            "web_viewer": f"http://127.0.0.1:{cfg.web_port}/?url=rerun%2Bhttp://127.0.0.1:{cfg.grpc_port}/proxy",
+            "data": str(cfg.data)}
+    state.write_text(json.dumps(info, indent=1))
+    print(f"slosh stack up (pid {p.pid}, data {cfg.data}):\n  REST API   {base}/v1  (docs {base}/docs)\n"
+          f"  viewer     rerun {info['rerun']}\n  web viewer {info['web_viewer']}\n"
+          f"  token      {token(cfg.data)} (operator; {cfg.data}/gateway/tokens.json)\n"
+          f"stop it with: slosh down --data {cfg.data}")
+    return 0
+
+
+def down(cfg: StackConfig) -> int:
+    state = cfg.data / "stack.json"
+    if not state.exists():
+        print(f"no stack in {cfg.data}")
+        return 0
+    pid = json.loads(state.read_text())["pid"]
+    if _alive(pid):
+        os.kill(pid, signal.SIGTERM)
+        end = time.monotonic() + 60
+        while _alive(pid) and time.monotonic() < end:
+            time.sleep(0.2)
+    state.unlink()
+    print("slosh stack down")
+    return 0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie of ours is not alive
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def token(data: Path) -> str:
+    toks = json.loads((data / "gateway" / "tokens.json").read_text())
+    return next(t for t, r in toks.items() if r == "operator")
+
+
+# ---- thin REST clients ----------------------------------------------------------------
+def api(data: Path, method: str, path: str, body: dict | None = None):
+    info = json.loads((data / "stack.json").read_text()) if (data / "stack.json").exists() else None
+    if info is None:
+        raise ServiceError(f"no stack in {data}: start it with `slosh up --data {data}`")
+    req = urllib.request.Request(info["gateway"] + path, method=method,
+                                 data=None if body is None else json.dumps(body).encode(),
+                                 headers={"Authorization": f"Bearer {token(data)}", "Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return json.loads(r.read() or b"null")
+    except urllib.error.HTTPError as e:
+        raise ServiceError(f"{method} {path}: {e.code} {e.read().decode(errors='replace')}") from None
+
+
+def line(j: dict) -> str:
+    p = j.get("progress")
+    prog = f"{100 * p['fraction']:5.1f}% {p['steps_per_s']:.1f} steps/s" if p else "  -"
+    imp = f", {j['impacts']} impacts" if j.get("impacts") is not None else ""
+    return f"{j['jobID']:<40} {j['status']:<10} {prog}{imp}"
+
+
+def wait(data: Path, job: str) -> dict:
+    last = ""
+    while True:
+        j = api(data, "GET", f"/v1/jobs/{job}")
+        text = line(j)
+        if text != last:
+            print(text, flush=True)
+            last = text
+        if j["status"] in ("completed", "failed", "cancelled", "paused"):
+            return j
+        time.sleep(1.0)
+
+
+def results(data: Path, job: str, timeout: float = 120.0) -> str:
+    """The final impact table (Tables 4-6 layout, bar ship) and where the records are."""
+    end = time.monotonic() + timeout
+    st = None
+    while time.monotonic() < end:
+        try:
+            st = api(data, "GET", f"/v1/jobs/{job}/stats")
+            if st.get("final"):
+                break
+        except ServiceError:
+            pass
+        time.sleep(1.0)
+    arts = api(data, "GET", f"/v1/jobs/{job}/artifacts")["artifacts"]
+    out = [f"# {job}: impacts over {st['threshold_bar_ship'] if st else 1.25:g} bar (ship scale)"]
+    if st:
+        head = f"{'Probe':<8} {'Peak Nb.':>8} {'K-Ave 3':>8} {'K-Ave 5':>8} {'K-Ave 10':>8} {'M-Ave 3':>8} {'M-Ave 5':>8} {'M-Ave 10':>8}  (bar)"
+        out += [head] + [f"{r['probe']:<8} {r['count']:>8} {r['k_ave_3']:>8.1f} {r['k_ave_5']:>8.1f} {r['k_ave_10']:>8.1f} "
+                         f"{r['m_ave_3']:>8.1f} {r['m_ave_5']:>8.1f} {r['m_ave_10']:>8.1f}" for r in st["rows"]]
+        out.append(f"{st['impacts']} impacts in all")
+    else:
+        out.append("(no statistics: the analytics service did not finish in time)")
+    jobdir = data / "gateway" / "jobs" / job
+    report = [a["name"] for a in arts if a["name"].endswith("report.md")]
+    out.append(f"run directory: {jobdir}")
+    out.append(f"report:        {jobdir / report[0] if report else '(none)'}")
+    out.append(f"MCAP:          {data / 'recordings' / job}/")
+    return "\n".join(out)
