@@ -382,6 +382,9 @@ def _resume_dir_or_job(resume_dir):
     def cmd(args) -> int:
         if args.dir.is_dir():
             return resume_dir(args)
+        if "/" in str(args.dir) or not (_stack_data(args) / "stack.json").exists():
+            print(f"error: {args.dir}: no such run directory (and no stack whose job it could be)", file=sys.stderr)
+            return EXIT_BAD_INPUT
         args.job, args.action = str(args.dir), "resume"
         return cmd_job_action(args)
 
