@@ -239,7 +239,7 @@ def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher)
             except Conflict as err:
                 raise HTTPException(409, {"detail": str(err), "status": job.state.value}) from None
             if job.state in (JobState.RUNNING, JobState.PAUSING):
-                launcher.signal(job, launcher.pause_signal() if action == "pause" else launcher.cancel_signal())
+                launcher.command_job(job, "pause" if action == "pause" else "stop")
                 if action == "pause":
                     store.update(job_id, state=target)
             else:

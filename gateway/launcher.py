@@ -1,7 +1,9 @@
 """The local launcher: each job is ``slosh run`` (then ``slosh resume``) in its own process
 group, under mpiexec for more than one rank, with a queue and a concurrency limit in cores.
-Pause is SIGUSR1 (checkpoint, exit ``paused``), cancel SIGINT (exit ``cancelled``); the run's
-``run.json`` says how it ended. Processes outlive the gateway; a restarted gateway finds
+With a Zenoh router (``connect``) the jobs stream, and pause / cancel are control messages
+on ``slosh/<job>/control`` sent with the operator's credentials (the only identity the
+router's ACL lets command a job); without one they are SIGUSR1 (checkpoint, exit
+``paused``) and SIGINT (exit ``cancelled``). The run's ``run.json`` says how it ended. Processes outlive the gateway; a restarted gateway finds
 them by pid and reconciles from ``run.json`` when they are gone."""
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ class LocalLauncher:
         self.threads = threads
         self.procs: dict[str, subprocess.Popen] = {}
         self.lock = threading.Lock()
+        self._session = None
+        self._control_seq = 0
 
     # ---- commands ----------------------------------------------------------------
     def command(self, job: Job) -> list[str]:
@@ -54,6 +58,27 @@ class LocalLauncher:
                              env={**os.environ, "NUMBA_NUM_THREADS": str(self.threads)})
         self.procs[job.id] = p
         self.store.update(job.id, state=S.RUNNING, pid=p.pid, reason=None)
+
+    def command_job(self, job: Job, command: str) -> None:
+        """``pause`` or ``stop``: the control message when streaming, else the signal."""
+        if self.connect:
+            try:
+                self._control(job.id, command)
+                return
+            except Exception as err:  # the router is down: the signal still works on this host
+                print(f"gateway: control message to {job.id} failed ({err}); sending a signal", file=sys.stderr)
+        self.signal(job, signal.SIGUSR1 if command == "pause" else signal.SIGINT)
+
+    def _control(self, job_id: str, command: str) -> None:
+        from services import wire  # zenoh only where jobs stream
+        from services.wire.envelope import Envelope
+        from services.zsession import credentials, open_session
+
+        if self._session is None:
+            self._session = open_session([self.connect], credentials("operator"))
+        self._control_seq += 1
+        self._session.put(wire.key(job_id, "control"), wire.models.Control(command=command, by="gateway").encode(),
+                          attachment=Envelope.now(self._control_seq, 0).pack())
 
     def signal(self, job: Job, sig: int) -> None:
         if job.pid:
@@ -115,11 +140,3 @@ class LocalLauncher:
 
     def is_final(self, job: Job) -> bool:
         return job.state in FINAL
-
-    @staticmethod
-    def pause_signal() -> int:
-        return signal.SIGUSR1
-
-    @staticmethod
-    def cancel_signal() -> int:
-        return signal.SIGINT

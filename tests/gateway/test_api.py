@@ -185,3 +185,32 @@ def test_gateway_killed_mid_run_job_completes(tmp_path):
     finally:
         g.terminate()
         g.wait(30)
+
+
+def test_pause_through_zenoh_control(stack, tmp_path):
+    """With a router, pause is the control message sent with the operator's identity."""
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    env = {**stack.env, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1"}
+    g = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(tmp_path), "--port",
+                          str(port), "--connect", stack.endpoint], env=env, stdout=open(tmp_path / "gw.log", "w"),
+                         stderr=subprocess.STDOUT)
+    try:
+        end = time.monotonic() + 60
+        while time.monotonic() < end:
+            try:
+                urllib.request.urlopen(base + "/healthz", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.2)
+        jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
+        wait_state(base, jid, {"running"})
+        time.sleep(3.0)
+        assert call(base, "POST", f"/v1/jobs/{jid}/pause")[1]["status"] == "pausing"
+        assert wait_state(base, jid, {"paused", "failed", "completed"})["status"] == "paused"
+        log = (tmp_path / "jobs" / jid / "job.log").read_text()
+        assert "signal" not in (tmp_path / "gw.log").read_text()
+        assert json.loads((tmp_path / "jobs" / jid / "run.json").read_text())["reason"] == "pause requested", log
+    finally:
+        g.terminate()
+        g.wait(30)
