@@ -215,10 +215,10 @@ def _pot_settings(args, lam: float | None = None):
 def _pot_job(args):
     from services.analytics import offline
 
-    info, _ = offline.open_record(args.input)
+    info, batches = offline.open_record(args.input)
     settings = _pot_settings(args, info.lam)
-    job = offline.analyse(args.input, settings, getattr(args, "probe", None), progress=_progress(info))
-    return job
+    return offline.analyse_record(info, batches, settings, getattr(args, "probe", None), progress=_progress(info),
+                                  where=args.input)
 
 
 def _progress(info):

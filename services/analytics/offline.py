@@ -97,10 +97,17 @@ def _from_mcap(paths: list[Path]):
 
 def analyse(path: Path | list[Path], settings: Settings, probes: list[str] | None = None, progress=None) -> JobAnalysis:
     info, batches = open_record(path)
+    return analyse_record(info, batches, settings, probes, progress, where=path)
+
+
+def analyse_record(info: RecordInfo, batches, settings: Settings, probes: list[str] | None = None, progress=None,
+                   where: object = "the record") -> JobAnalysis:
+    """The engine over an opened record (``open_record``), so a caller that needed the
+    record's scale first does not read it twice."""
     if probes:
         bad = [p for p in probes if p not in info.probes]
         if bad:
-            raise InputError(f"no probe {bad[0]!r} in {path} (probes: {', '.join(info.probes)})")
+            raise InputError(f"no probe {bad[0]!r} in {where} (probes: {', '.join(info.probes)})")
     try:
         job = JobAnalysis(info, settings)
     except ValueError as err:

@@ -35,24 +35,30 @@ def test_every_cell_of_the_state_table():
                 assert after(state, action) == target
 
 
+def start_gateway(data: Path, port: int, *, env: dict | None = None, connect: str | None = None) -> subprocess.Popen:
+    """``slosh gateway`` on 127.0.0.1:port with the test tokens, once /healthz answers."""
+    env = {**(env or os.environ), "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1",
+           "SLOSH_GATEWAY_CORES": "2"}
+    cmd = [str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)]
+    p = subprocess.Popen(cmd + (["--connect", connect] if connect else []), env=env,
+                         stdout=open(data / f"gateway-{time.monotonic_ns()}.log", "w"), stderr=subprocess.STDOUT)
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
+            return p
+        except OSError:
+            time.sleep(0.2)
+    p.kill()
+    raise AssertionError("the gateway did not start")
+
+
 @pytest.fixture(scope="module")
 def gateway(tmp_path_factory):
     data = tmp_path_factory.mktemp("gw")
     port = free_port()
-    env = {**os.environ, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1",
-           "SLOSH_GATEWAY_CORES": "2"}
-    log = open(data / "gateway.log", "w")
-    p = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)],
-                         env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        try:
-            urllib.request.urlopen(base + "/healthz", timeout=1)
-            break
-        except OSError:
-            time.sleep(0.2)
-    yield base, data
+    p = start_gateway(data, port)
+    yield f"http://127.0.0.1:{port}", data
     p.terminate()
     p.wait(30)
 
@@ -155,20 +161,6 @@ def test_results_endpoints_and_dismiss(gateway):
     assert call(base, "GET", f"/v1/jobs/{jid}", token=VIEW)[0] == 404 and not (data / "jobs" / jid).exists()
 
 
-def start_gateway(data: Path, port: int) -> subprocess.Popen:
-    env = {**os.environ, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1"}
-    p = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)],
-                         env=env, stdout=open(data / f"gateway-{time.monotonic_ns()}.log", "w"), stderr=subprocess.STDOUT)
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
-            return p
-        except OSError:
-            time.sleep(0.2)
-    raise AssertionError("the gateway did not start")
-
-
 def test_gateway_killed_mid_run_job_completes(tmp_path):
     port = free_port()
     base = f"http://127.0.0.1:{port}"
@@ -191,25 +183,15 @@ def test_pause_through_zenoh_control(stack, tmp_path):
     """With a router, pause is the control message sent with the operator's identity."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    env = {**stack.env, "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1"}
-    g = subprocess.Popen([str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(tmp_path), "--port",
-                          str(port), "--connect", stack.endpoint], env=env, stdout=open(tmp_path / "gw.log", "w"),
-                         stderr=subprocess.STDOUT)
+    g = start_gateway(tmp_path, port, env=stack.env, connect=stack.endpoint)
     try:
-        end = time.monotonic() + 60
-        while time.monotonic() < end:
-            try:
-                urllib.request.urlopen(base + "/healthz", timeout=1)
-                break
-            except OSError:
-                time.sleep(0.2)
         jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
         wait_state(base, jid, {"running"})
         time.sleep(3.0)
         assert call(base, "POST", f"/v1/jobs/{jid}/pause")[1]["status"] == "pausing"
         assert wait_state(base, jid, {"paused", "failed", "completed"})["status"] == "paused"
         log = (tmp_path / "jobs" / jid / "job.log").read_text()
-        assert "signal" not in (tmp_path / "gw.log").read_text()
+        assert not any("signal" in f.read_text() for f in tmp_path.glob("gateway-*.log"))
         assert json.loads((tmp_path / "jobs" / jid / "run.json").read_text())["reason"] == "pause requested", log
     finally:
         g.terminate()
