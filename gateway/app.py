@@ -20,12 +20,12 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gateway.launcher import LocalLauncher
-from gateway.states import ACTIONS, FINAL, Conflict, after
+from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after
 from gateway.store import Job, JobStore
 from solver.case import CaseError, build_case
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case
@@ -42,6 +42,8 @@ class Settings(BaseSettings):
     cores: int | None = None
     threads: int = 1  # numba threads per rank
     max_body: int = 1 << 20  # [bytes]
+    launcher: Literal["local", "slurm"] = "local"
+    viewer_url: str = ""  # the Rerun web viewer the jobs page links to (`slosh up` sets it)
 
 
 def load_tokens(s: Settings, announce=print) -> dict[str, str]:
@@ -93,6 +95,7 @@ class JobPublic(BaseModel):
     last_checkpoint: int | None = None
     impacts: int | None = None
     worst_peak_bar_ship: float | None = None
+    actions: list[Literal["pause", "resume", "cancel"]] = Field(description="what the state table allows now")
     links: list[Link]
 
 
@@ -106,10 +109,12 @@ def _impact_db(job: Job) -> Path:
     return Path(job.out_dir) / "analytics" / "impacts.sqlite"
 
 
-def public(job: Job) -> JobPublic:
+def public(job: Job, viewer_url: str = "") -> JobPublic:
     base = f"/v1/jobs/{job.id}"
     links = [Link(href=base, rel="self")] + [Link(href=f"{base}/{a}", rel=a)
                                              for a in (*ACTIONS, "impacts", "stats", "log", "artifacts")]
+    if viewer_url:  # the job is the recording named by its ID in the viewer
+        links.append(Link(href=viewer_url, rel="viewer"))
     out = Path(job.out_dir)
     progress = last_ck = n_imp = worst = None
     try:
@@ -129,13 +134,19 @@ def public(job: Job) -> JobPublic:
             pass
     return JobPublic(jobID=job.id, status=job.state, case=job.case_name, ranks=job.ranks, message=job.reason,
                      created_ns=job.created_ns, updated_ns=job.updated_ns, progress=progress, last_checkpoint=last_ck,
-                     impacts=n_imp, worst_peak_bar_ship=worst, links=links)
+                     impacts=n_imp, worst_peak_bar_ship=worst, links=links,
+                     actions=[a for a in ACTIONS if TABLE[job.state][a] is not None])
 
 
 # ---- the app -----------------------------------------------------------------------------
-def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher) -> FastAPI:
+def create_app(settings: Settings | None = None, launcher_factory=None) -> FastAPI:
     s = settings or Settings()
     store = JobStore(s.data / "jobs.sqlite")
+    if launcher_factory is None:
+        if s.launcher == "slurm":
+            from gateway.slurm import SlurmLauncher as launcher_factory
+        else:
+            launcher_factory = LocalLauncher
     launcher = launcher_factory(store, cores=s.cores, connect=s.connect, threads=s.threads)
     tokens = load_tokens(s)
     stop = threading.Event()
@@ -178,6 +189,14 @@ def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher)
             return JSONResponse({"detail": f"request body over {s.max_body} bytes"}, status_code=413)
         return await call_next(request)
 
+    page = (Path(__file__).parent / "static" / "jobs.html").read_text()
+
+    @app.get("/", include_in_schema=False)
+    def jobs_page() -> HTMLResponse:
+        """The jobs page (its data come from /v1 with the token it asks for)."""
+        return HTMLResponse(page, headers={"Content-Security-Policy": "default-src 'self'; style-src 'self' 'unsafe-inline'; "
+                                                                      "script-src 'self' 'unsafe-inline'; frame-ancestors 'none'"})
+
     @app.get("/healthz")
     def healthz() -> dict:
         return {"status": "ok"}
@@ -219,17 +238,17 @@ def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher)
         job = Job(job_id, case.resolved_dict(), case.name, body.ranks, JobState.QUEUED, str(out))
         store.add(job)
         response.headers["Location"] = f"/v1/jobs/{job_id}"
-        return public(job)
+        return public(job, s.viewer_url)
 
     @jobs.get("")
     def list_jobs(_: Viewer, state: JobState | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 50,
                   offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
         items, total = store.list(state, limit, offset)
-        return JobList(jobs=[public(j) for j in items], total=total, links=[Link(href="/v1/jobs", rel="self")])
+        return JobList(jobs=[public(j, s.viewer_url) for j in items], total=total, links=[Link(href="/v1/jobs", rel="self")])
 
     @jobs.get("/{job_id}")
     def get_job(job_id: str, _: Viewer) -> JobPublic:
-        return public(find(job_id))
+        return public(find(job_id), s.viewer_url)
 
     def act(job_id: str, action: Literal["pause", "resume", "cancel"]) -> JobPublic:
         with launcher.lock:
@@ -244,7 +263,7 @@ def create_app(settings: Settings | None = None, launcher_factory=LocalLauncher)
                     store.update(job_id, state=target)
             else:
                 store.update(job_id, state=target)
-        return public(find(job_id))
+        return public(find(job_id), s.viewer_url)
 
     @jobs.post("/{job_id}/pause")
     def pause(job_id: str, _: Operator) -> JobPublic:

@@ -138,11 +138,14 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-points", type=int, default=0, help="particles per snapshot (0: all)")
     p.set_defaults(func=cmd_to_rrd)
 
-    p = sub.add_parser("gateway", help="the REST gateway (FastAPI on 127.0.0.1:8080; work in progress, issue 8)")
+    p = sub.add_parser("gateway", help="the REST gateway and the jobs page (FastAPI on 127.0.0.1:8080)")
     p.add_argument("--data", type=Path, help="jobs, tokens and run directories (default $SLOSH_HOME/gateway)")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8080)
     p.add_argument("--connect", help="Zenoh router for the jobs' streams (default: none, no streaming)")
+    p.add_argument("--viewer-url", help="the Rerun web viewer the jobs page links each job to")
+    p.add_argument("--launcher", choices=("local", "slurm"),
+                   help="run the ranks here (mpiexec, the default) or through Slurm (sbatch; see deploy/slurm/)")
     p.set_defaults(func=cmd_gateway)
 
     p = sub.add_parser("up", help="start the whole stack on this machine (router, recorder, analytics, viewer, gateway)")
@@ -326,7 +329,8 @@ def cmd_gateway(args) -> int:
     from gateway.app import Settings, create_app
     from services.zsession import slosh_home
 
-    s = Settings(data=args.data or slosh_home() / "gateway", host=args.host, port=args.port, connect=args.connect)
+    given = {k: getattr(args, k) for k in ("connect", "viewer_url", "launcher") if getattr(args, k) is not None}
+    s = Settings(data=args.data or slosh_home() / "gateway", host=args.host, port=args.port, **given)
     uvicorn.run(create_app(s), host=s.host, port=s.port, log_level="warning")
     return 0
 

@@ -44,8 +44,13 @@ def services(cfg: StackConfig) -> list[tuple[str, list[str]]]:
         ("analytics", ["service", "analytics", "--connect", ep]),
         ("viewer", ["service", "viewer", "--web", "--port", str(cfg.grpc_port), "--web-port", str(cfg.web_port),
                     "--connect", ep]),
-        ("gateway", ["gateway", "--data", str(cfg.data / "gateway"), "--port", str(cfg.gateway_port), "--connect", ep]),
+        ("gateway", ["gateway", "--data", str(cfg.data / "gateway"), "--port", str(cfg.gateway_port), "--connect", ep,
+                     "--viewer-url", web_viewer_url(cfg)]),
     ]
+
+
+def web_viewer_url(cfg: StackConfig) -> str:
+    return f"http://127.0.0.1:{cfg.web_port}/?url=rerun%2Bhttp://127.0.0.1:{cfg.grpc_port}/proxy"
 
 
 def supervise(cfg: StackConfig) -> int:
@@ -104,10 +109,11 @@ def up(cfg: StackConfig) -> int:
         raise ServiceError(f"the gateway did not answer within 120 s: see {cfg.data}/*.log")
     info = {"pid": p.pid, "gateway": base, "docs": base + "/docs",
             "rerun": f"rerun+http://127.0.0.1:{cfg.grpc_port}/proxy",
-            "web_viewer": f"http://127.0.0.1:{cfg.web_port}/?url=rerun%2Bhttp://127.0.0.1:{cfg.grpc_port}/proxy",
+            "web_viewer": web_viewer_url(cfg), "jobs_page": base + "/",
             "data": str(cfg.data)}
     state.write_text(json.dumps(info, indent=1))
-    print(f"slosh stack up (pid {p.pid}, data {cfg.data}):\n  REST API   {base}/v1  (docs {base}/docs)\n"
+    print(f"slosh stack up (pid {p.pid}, data {cfg.data}):\n  jobs page  {base}/  (signed in: {base}/#token={token(cfg.data)})\n"
+          f"  REST API   {base}/v1  (docs {base}/docs)\n"
           f"  viewer     rerun {info['rerun']}\n  web viewer {info['web_viewer']}\n"
           f"  token      {token(cfg.data)} (operator; {cfg.data}/gateway/tokens.json)\n"
           f"stop it with: slosh down --data {cfg.data}")
