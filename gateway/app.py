@@ -64,7 +64,8 @@ def load_tokens(s: Settings, announce=print) -> dict[str, str]:
 # ---- models ----------------------------------------------------------------------------
 class JobCreate(BaseModel):
     model_config = {"extra": "forbid"}
-    case: str | dict = Field(..., description="a built-in case name or an inline case (the case model)")
+    case: Annotated[str, Field(json_schema_extra={"enum": builtin_names()})] | dict = Field(
+        ..., description="a built-in case name (GET /v1/cases) or an inline case (the case model, as in a case file)")
     overrides: list[str] = Field(default_factory=list, max_length=64, description="KEY.PATH=VALUE")
     ranks: int = Field(1, ge=1, le=256)
 
@@ -138,6 +139,12 @@ def public(job: Job, viewer_url: str = "") -> JobPublic:
                      actions=[a for a in ACTIONS if TABLE[job.state][a] is not None])
 
 
+# OpenAPI links from a submitted job to what can be done with it (clients and schemathesis' stateful phase follow them)
+JOB_LINKS = {op: {"operationId": op, "parameters": {"job_id": "$response.body#/jobID"}}
+             for op in ("getJob", "pauseJob", "resumeJob", "cancelJob", "getImpacts", "getStats", "getLog", "listArtifacts",
+                        "dismissJob")}
+
+
 # ---- the app -----------------------------------------------------------------------------
 def create_app(settings: Settings | None = None, launcher_factory=None) -> FastAPI:
     s = settings or Settings()
@@ -203,11 +210,11 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     cases = APIRouter(prefix="/v1/cases", tags=["cases"])
 
-    @cases.get("")
+    @cases.get("", operation_id="listCases")
     def list_cases(_: Viewer) -> list[dict]:
         return [{"name": n, "description": builtin_description(n)} for n in builtin_names()]
 
-    @cases.get("/{name}")
+    @cases.get("/{name}", operation_id="getCase")
     def get_case(name: str, _: Viewer) -> dict:
         if name not in builtin_names():
             raise HTTPException(404, f"no built-in case {name!r}")
@@ -221,7 +228,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             raise HTTPException(404, f"no job {job_id!r}")
         return j
 
-    @jobs.post("", status_code=201)
+    @jobs.post("", status_code=201, operation_id="submitJob", responses={201: {"links": JOB_LINKS}})
     def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
         try:
             if isinstance(body.case, str):
@@ -240,13 +247,13 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
         response.headers["Location"] = f"/v1/jobs/{job_id}"
         return public(job, s.viewer_url)
 
-    @jobs.get("")
+    @jobs.get("", operation_id="listJobs")
     def list_jobs(_: Viewer, state: JobState | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 50,
-                  offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
+                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0) -> JobList:
         items, total = store.list(state, limit, offset)
         return JobList(jobs=[public(j, s.viewer_url) for j in items], total=total, links=[Link(href="/v1/jobs", rel="self")])
 
-    @jobs.get("/{job_id}")
+    @jobs.get("/{job_id}", operation_id="getJob")
     def get_job(job_id: str, _: Viewer) -> JobPublic:
         return public(find(job_id), s.viewer_url)
 
@@ -265,22 +272,22 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                 store.update(job_id, state=target)
         return public(find(job_id), s.viewer_url)
 
-    @jobs.post("/{job_id}/pause")
+    @jobs.post("/{job_id}/pause", operation_id="pauseJob")
     def pause(job_id: str, _: Operator) -> JobPublic:
         return act(job_id, "pause")
 
-    @jobs.post("/{job_id}/resume")
+    @jobs.post("/{job_id}/resume", operation_id="resumeJob")
     def resume(job_id: str, _: Operator) -> JobPublic:
         return act(job_id, "resume")
 
-    @jobs.post("/{job_id}/cancel")
+    @jobs.post("/{job_id}/cancel", operation_id="cancelJob")
     def cancel(job_id: str, _: Operator) -> JobPublic:
         return act(job_id, "cancel")
 
-    @jobs.get("/{job_id}/impacts")
+    @jobs.get("/{job_id}/impacts", operation_id="getImpacts")
     def impacts(job_id: str, _: Viewer, probe: str | None = None,
                 min_bar: Annotated[float | None, Query(ge=0, description="P_max at least [bar, ship scale]")] = None,
-                limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0)] = 0) -> dict:
+                limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0, le=2**62)] = 0) -> dict:
         job = find(job_id)
         db = _impact_db(job)
         if not db.exists():
@@ -303,7 +310,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             r["p_max_bar_ship"] = r["p_max"] * lam / 1e5
         return {"impacts": rows, "total": total, "scale": "simulated SI (s, Pa) + p_max_bar_ship", "report_scale": lam}
 
-    @jobs.get("/{job_id}/stats")
+    @jobs.get("/{job_id}/stats", operation_id="getStats")
     def stats(job_id: str, _: Viewer) -> dict:
         job = find(job_id)
         path = Path(job.out_dir) / "analytics" / "stats.json"
@@ -317,13 +324,13 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                 return json.loads(row[0])
         raise HTTPException(404, "no statistics yet (slosh service analytics)")
 
-    @jobs.get("/{job_id}/log")
+    @jobs.get("/{job_id}/log", operation_id="getLog")
     def log(job_id: str, _: Viewer, lines: Annotated[int, Query(ge=1, le=10_000)] = 200) -> dict:
         path = Path(find(job_id).out_dir) / "job.log"
         text = path.read_text(errors="replace").splitlines()[-lines:] if path.exists() else []
         return {"lines": text}
 
-    @jobs.get("/{job_id}/artifacts")
+    @jobs.get("/{job_id}/artifacts", operation_id="listArtifacts")
     def artifacts(job_id: str, _: Viewer) -> dict:
         out = Path(find(job_id).out_dir)
         files = [p for p in sorted(out.rglob("*")) if p.is_file() and p.name.endswith((".h5", ".json", ".csv", ".md", ".png",
@@ -331,7 +338,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
         return {"artifacts": [{"name": str(p.relative_to(out)), "bytes": p.stat().st_size,
                                "href": f"/v1/jobs/{job_id}/artifacts/{p.relative_to(out)}"} for p in files]}
 
-    @jobs.get("/{job_id}/artifacts/{name:path}")
+    @jobs.get("/{job_id}/artifacts/{name:path}", operation_id="getArtifact")
     def artifact(job_id: str, name: str, _: Viewer):
         out = Path(find(job_id).out_dir).resolve()
         path = (out / name).resolve()
@@ -339,7 +346,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             raise HTTPException(404, f"no artifact {name!r} in job {job_id}")
         return FileResponse(path)
 
-    @jobs.delete("/{job_id}", status_code=204)
+    @jobs.delete("/{job_id}", status_code=204, operation_id="dismissJob")
     def dismiss(job_id: str, _: Operator, files: bool = False) -> Response:
         with launcher.lock:
             job = find(job_id)

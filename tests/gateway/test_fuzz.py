@@ -1,0 +1,58 @@
+"""schemathesis against the gateway's OpenAPI document over a real HTTP server (uvicorn on
+127.0.0.1, the real app with the stand-in launcher of tests/gateway/standin.py): generated
+valid and invalid requests to every operation, with the operator's token and without, and
+never a 5xx."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from tests.gateway.test_api import OP, VIEW
+from tests.services.conftest import free_port
+
+ST = Path(sys.executable).parent / "st"
+
+
+@pytest.fixture
+def standin(tmp_path):
+    port = free_port()
+    p = subprocess.Popen([sys.executable, "-m", "tests.gateway.standin", str(tmp_path), str(port),
+                          f"{OP}:operator,{VIEW}:viewer"], stdout=open(tmp_path / "gateway.log", "w"), stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    end = time.monotonic() + 60
+    while True:
+        try:
+            urllib.request.urlopen(base + "/healthz", timeout=1)
+            break
+        except OSError:
+            assert time.monotonic() < end and p.poll() is None, (tmp_path / "gateway.log").read_text()
+            time.sleep(0.2)
+    yield base, tmp_path
+    p.terminate()
+    p.wait(30)
+
+
+@pytest.mark.parametrize("token", [OP, None], ids=["operator", "no-token"])
+def test_schemathesis_finds_no_server_error(standin, token):
+    base, tmp = standin
+    report = tmp / f"st-{'op' if token else 'anon'}.json"
+    cmd = [str(ST), "run", f"{base}/openapi.json", "--checks", "not_a_server_error", "--max-examples", "60",
+           "--seed", "8", "--no-color", "--workers", "2", "--request-timeout", "20",
+           "--report", "ndjson", "--report-ndjson-path", str(report)]
+    if token:
+        cmd += ["--header", f"Authorization: Bearer {token}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:] + (tmp / "gateway.log").read_text()[-3000:]
+    events = [json.loads(line) for line in report.read_text().splitlines() if line.strip()]
+    assert len(events) > 20  # it did exercise the API
+    # every operation of the document was tested
+    doc = json.loads(urllib.request.urlopen(f"{base}/openapi.json").read())
+    n_ops = sum(len(v) for v in doc["paths"].values())
+    assert n_ops >= 15 and f"Tested: {n_ops}" in r.stdout, r.stdout[-3000:]
