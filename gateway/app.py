@@ -10,6 +10,7 @@ cancel), from ``<data>/tokens.json`` (generated owner-only on first start and pr
 import hmac
 import json
 import os
+import re
 import secrets
 import shutil
 import sqlite3
@@ -24,11 +25,12 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from gateway.inputs import confine_paths, write_uploads
 from gateway.launcher import LocalLauncher
 from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after
 from gateway.store import Job, JobStore
 from solver.case import CaseError, build_case
-from solver.library import apply_overrides, builtin_description, builtin_names, load_case
+from solver.library import apply_overrides, builtin_description, builtin_names, load_case, read_case_data
 from solver.states import JobState
 
 
@@ -41,7 +43,7 @@ class Settings(BaseSettings):
     connect: str | None = None  # Zenoh router for the jobs' streams
     cores: int | None = None
     threads: int = 1  # numba threads per rank
-    max_body: int = 1 << 20  # [bytes]
+    max_body: int = 64 << 20  # [bytes] (uploaded motion histories travel in the body)
     launcher: Literal["local", "slurm"] = "local"
     viewer_url: str = ""  # the Rerun web viewer the jobs page links to (`slosh up` sets it)
 
@@ -68,6 +70,8 @@ class JobCreate(BaseModel):
         ..., description="a built-in case name (GET /v1/cases) or an inline case (the case model, as in a case file)")
     overrides: list[str] = Field(default_factory=list, max_length=64, description="KEY.PATH=VALUE")
     ranks: int = Field(1, ge=1, le=256)
+    files: dict[str, str] = Field(default_factory=dict, description="files the case names (motion history, RAO table, "
+                                  "probe layout): bare name -> base64 content, stored in the job's inputs/")
 
 
 class Link(BaseModel):
@@ -230,18 +234,23 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     @jobs.post("", status_code=201, operation_id="submitJob", responses={201: {"links": JOB_LINKS}})
     def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
+        job_id = f"{(body.case if isinstance(body.case, str) else str(body.case.get('name', 'case')))[:40]}-{uuid.uuid4().hex[:8]}"
+        job_id = re.sub(r"[^A-Za-z0-9._-]", "_", job_id)
+        out = s.data / "jobs" / job_id
         try:
             if isinstance(body.case, str):
                 if body.case not in builtin_names():
                     raise CaseError(f"case: no built-in case {body.case!r}")
-                case = load_case(body.case, body.overrides)
+                data, base = read_case_data(body.case)
             else:
-                _check_inline_paths(body.case)
-                case = build_case(apply_overrides(body.case, body.overrides))
+                data, base = body.case, None
+            write_uploads(body.files, out / "inputs")
+            data = confine_paths(apply_overrides(data, body.overrides), uploads=out / "inputs", shared=s.data / "inputs",
+                                 base=base)
+            case = build_case(data, base_dir=base)
         except (CaseError, ValueError) as err:
+            shutil.rmtree(out, ignore_errors=True)
             raise HTTPException(422, str(err)) from None
-        job_id = f"{case.name[:40]}-{uuid.uuid4().hex[:8]}"
-        out = s.data / "jobs" / job_id
         job = Job(job_id, case.resolved_dict(), case.name, body.ranks, JobState.QUEUED, str(out))
         store.add(job)
         response.headers["Location"] = f"/v1/jobs/{job_id}"
@@ -362,12 +371,3 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
     app.include_router(jobs)
     app.state.store, app.state.launcher = store, launcher
     return app
-
-
-def _check_inline_paths(case: dict) -> None:
-    """An inline case may not name files outside the gateway (motion files must be uploaded)."""
-    motion = case.get("motion") or {}
-    layout = case.get("probe_layout") or {}
-    for field, value in (("motion.path", motion.get("path")), ("probe_layout.path", layout.get("path"))):
-        if value is not None:
-            raise ValueError(f"{field}: an inline case cannot name a file on the gateway's host (upload is not built yet)")

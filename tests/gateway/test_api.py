@@ -196,3 +196,49 @@ def test_pause_through_zenoh_control(stack, tmp_path):
     finally:
         g.terminate()
         g.wait(30)
+
+
+def test_inline_case_with_uploaded_motion_and_confined_paths(gateway):
+    """An inline case runs with the motion history uploaded with the job; no case, inline or
+    built-in with overrides, makes the gateway read a file outside the job and its inputs."""
+    import base64
+    import math
+
+    base, data = gateway
+    case = call(base, "GET", "/v1/cases/sloshing-2d", token=VIEW)[1]
+    case["name"] = "uploaded-sway"
+    # the built-in harmonic sway (0.03 m, 1.35 s, 1 s C2 ramp) sampled at 200 Hz, as a history file
+    rows = ["t,surge,sway,heave,roll,pitch,yaw"]
+    for i in range(401):
+        t = i / 200
+        s = min(t / 1.0, 1.0)
+        ramp = s ** 3 * (10 - 15 * s + 6 * s * s)
+        rows.append(f"{t:.3f},0,{0.03 * ramp * math.sin(2 * math.pi * t / 1.35):.9f},0,0,0,0")
+    csv = ("\n".join(rows) + "\n").encode()
+    case["motion"] = {"kind": "file", "pivot": case["motion"]["pivot"], "path": "sway.csv"}
+    body = {"case": case, "overrides": QUICK["overrides"], "files": {"sway.csv": base64.b64encode(csv).decode()}}
+    code, job, _ = call(base, "POST", "/v1/jobs", body)
+    assert code == 201, job
+    jid = job["jobID"]
+    assert wait_state(base, jid, {"completed", "failed"})["status"] == "completed"
+    stored = data / "jobs" / jid / "inputs" / "sway.csv"
+    assert stored.read_bytes() == csv and str(stored) in (data / "jobs" / jid / "case.toml").read_text()
+
+    (data / "inputs").mkdir(exist_ok=True)
+    (data / "inputs" / "shared.csv").write_bytes(csv)
+    (data / "inputs" / "link.csv").symlink_to("/etc/hostname")
+    ok = {**case, "motion": {**case["motion"], "path": "inputs/shared.csv"}}
+    code, job, _ = call(base, "POST", "/v1/jobs", {"case": ok, "overrides": QUICK["overrides"]})
+    assert code == 201 and call(base, "POST", f"/v1/jobs/{job['jobID']}/cancel")[0] == 200
+    bad = [({**case, "motion": {**case["motion"], "path": p}}, {}, "motion.path")
+           for p in ("/etc/hostname", "../../jobs.sqlite", "../tokens.json", "inputs/link.csv", "inputs/../tokens.json",
+                     str(data / "tokens.json"), "missing.csv")]
+    bad += [("sloshing-2d", {}, "motion.path")]  # the built-in case with an override, below
+    bad += [({**ok, "probe_layout": {"path": "/etc/hostname"}}, {}, "probe_layout.path"),
+            (case, {"sway.csv": "not base64!"}, "files.sway.csv"), (case, {"a/b.csv": ""}, "files.a/b.csv")]
+    for c, files, field in bad:
+        over = QUICK["overrides"] + (['motion={kind="file",path="/etc/hostname"}'] if c == "sloshing-2d" else [])
+        code, body, _ = call(base, "POST", "/v1/jobs", {"case": c, "overrides": over, "files": files})
+        assert code == 422 and field in json.dumps(body), (c if isinstance(c, str) else c.get("motion"), files, body)
+    for d in (data / "jobs").iterdir():  # a refused submission leaves nothing behind
+        assert call(base, "GET", f"/v1/jobs/{d.name}", token=VIEW)[0] == 200, d
