@@ -45,6 +45,10 @@ class Settings(BaseSettings):
     threads: int = 1  # numba threads per rank
     max_body: int = 64 << 20  # [bytes] (uploaded motion histories travel in the body)
     launcher: Literal["local", "slurm"] = "local"
+    slurm_template: Path | None = None  # default deploy/slurm/slosh-job.sbatch
+    slurm_options: str = ""  # extra sbatch options, e.g. "--partition=compute --account=lng"
+    slurm_time: str = ""  # --time of each submission, e.g. 2-00:00:00 (a checkpoint comes before it)
+    slurm_grace: int = 300  # [s] before the time limit: checkpoint, exit, resubmit
     viewer_url: str = ""  # the Rerun web viewer the jobs page links to (`slosh up` sets it)
 
 
@@ -158,7 +162,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             from gateway.slurm import SlurmLauncher as launcher_factory
         else:
             launcher_factory = LocalLauncher
-    launcher = launcher_factory(store, cores=s.cores, connect=s.connect, threads=s.threads)
+    launcher = launcher_factory.from_settings(store, s)
     tokens = load_tokens(s)
     stop = threading.Event()
 
@@ -278,6 +282,8 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                 if action == "pause":
                     store.update(job_id, state=target)
             else:
+                if job.state is JobState.QUEUED:
+                    launcher.withdraw(job)
                 store.update(job_id, state=target)
         return public(find(job_id), s.viewer_url)
 

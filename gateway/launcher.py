@@ -37,6 +37,10 @@ class LocalLauncher:
         self._session = None
         self._control_seq = 0
 
+    @classmethod
+    def from_settings(cls, store: JobStore, settings) -> "LocalLauncher":
+        return cls(store, cores=settings.cores, connect=settings.connect, threads=settings.threads)
+
     # ---- commands ----------------------------------------------------------------
     def command(self, job: Job) -> list[str]:
         out = Path(job.out_dir)
@@ -79,6 +83,9 @@ class LocalLauncher:
         self._control_seq += 1
         self._session.put(wire.key(job_id, "control"), wire.models.Control(command=command, by="gateway").encode(),
                           attachment=Envelope.now(self._control_seq, 0).pack())
+
+    def withdraw(self, job: Job) -> None:
+        """A queued job is paused or cancelled: nothing runs here yet (Slurm cancels its submission)."""
 
     def signal(self, job: Job, sig: int) -> None:
         if job.pid:

@@ -15,9 +15,10 @@ SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
   id TEXT PRIMARY KEY, case_json TEXT NOT NULL, case_name TEXT NOT NULL, ranks INTEGER NOT NULL,
   state TEXT NOT NULL, reason TEXT, created_ns INTEGER NOT NULL, updated_ns INTEGER NOT NULL,
-  out_dir TEXT NOT NULL, pid INTEGER, resume INTEGER NOT NULL DEFAULT 0);
+  out_dir TEXT NOT NULL, pid INTEGER, resume INTEGER NOT NULL DEFAULT 0, slurm_id TEXT);
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, created_ns);
 """
+COLS = "id, case_json, case_name, ranks, state, reason, created_ns, updated_ns, out_dir, pid, resume, slurm_id"
 
 
 @dataclass
@@ -33,6 +34,7 @@ class Job:
     reason: str | None = None
     pid: int | None = None
     resume: bool = False  # the next start continues from the checkpoint
+    slurm_id: str | None = None  # the Slurm job of the current submission (Slurm launcher)
 
 
 class JobStore:
@@ -41,27 +43,30 @@ class JobStore:
         self.db = sqlite3.connect(path, check_same_thread=False)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.executescript(SCHEMA)
+        if "slurm_id" not in {r[1] for r in self.db.execute("PRAGMA table_info(jobs)")}:  # a store from before it
+            self.db.execute("ALTER TABLE jobs ADD COLUMN slurm_id TEXT")
         self.lock = threading.Lock()
 
     def _row(self, r) -> Job:
-        return Job(r[0], json.loads(r[1]), r[2], r[3], JobState(r[4]), r[8], r[6], r[7], r[5], r[9], bool(r[10]))
+        return Job(r[0], json.loads(r[1]), r[2], r[3], JobState(r[4]), r[8], r[6], r[7], r[5], r[9], bool(r[10]), r[11])
 
     def add(self, job: Job) -> None:
         with self.lock, self.db:
-            self.db.execute("INSERT INTO jobs VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+            self.db.execute("INSERT INTO jobs (id, case_json, case_name, ranks, state, reason, created_ns, updated_ns, "
+                            "out_dir, pid, resume, slurm_id) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                             (job.id, json.dumps(job.case), job.case_name, job.ranks, job.state.value, job.reason,
-                             job.created_ns, job.updated_ns, job.out_dir, job.pid, int(job.resume)))
+                             job.created_ns, job.updated_ns, job.out_dir, job.pid, int(job.resume), job.slurm_id))
 
     def get(self, job_id: str) -> Job | None:
         with self.lock:
-            r = self.db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            r = self.db.execute(f"SELECT {COLS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return self._row(r) if r else None
 
     def list(self, state: JobState | None = None, limit: int = 50, offset: int = 0) -> tuple[list[Job], int]:
         where, args = ("WHERE state = ?", [state.value]) if state else ("", [])
         with self.lock:
             total = self.db.execute(f"SELECT count(*) FROM jobs {where}", args).fetchone()[0]
-            rows = self.db.execute(f"SELECT * FROM jobs {where} ORDER BY created_ns DESC LIMIT ? OFFSET ?",
+            rows = self.db.execute(f"SELECT {COLS} FROM jobs {where} ORDER BY created_ns DESC LIMIT ? OFFSET ?",
                                    args + [limit, offset]).fetchall()
         return [self._row(r) for r in rows], total
 

@@ -7,11 +7,17 @@ zenoh, mcap or rerun. This module adds the services: ``router``, ``service recor
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" or Path(sys.argv[0]).name == "slosh":  # the program, not an import
+    from solver import signals
+
+    signals.hold()  # a pause or stop sent while the rest imports is kept for the run
+
 import argparse
 import re
-import sys
 import time
-from pathlib import Path
 
 from solver import __version__
 from solver.cli import EXIT_BAD_INPUT
@@ -390,8 +396,12 @@ def _resume_dir_or_job(resume_dir):
             print(f"error: {args.dir}: no such run directory (and no stack whose job it could be)", file=sys.stderr)
             return EXIT_BAD_INPUT
         args.job, args.action = str(args.dir), "resume"
+        from solver import signals
+
+        signals.release()
         return cmd_job_action(args)
 
+    cmd.holds_signals = True
     return cmd
 
 
@@ -494,7 +504,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from solver import signals
+
     args = build_parser().parse_args(argv)
+    if not getattr(args.func, "holds_signals", False):
+        signals.release()  # not a run: signals act as usual
     return int(args.func(args) or 0)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numba
 
-from solver import compressibility
+from solver import compressibility, signals
 from solver.bench import run_bench
 from solver.case import Case, CaseError
 from solver.checkpoint import CheckpointError
@@ -42,6 +42,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true", help="print particles, dt, steps, CPU cost and disk; run nothing")
     p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec (default 1)")
     p.set_defaults(func=cmd_run)
+    cmd_run.holds_signals = True  # see solver/signals.py
 
     p = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
     p.add_argument("dir", type=Path, help="the run's output directory")
@@ -51,6 +52,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--ranks", type=int, default=1, help="MPI ranks (may differ from the run's)")
     p.set_defaults(func=cmd_resume)
+    cmd_resume.holds_signals = True
 
     p = sub.add_parser("cases", help="list the built-in cases")
     p.set_defaults(func=cmd_cases)
@@ -108,10 +110,29 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
     env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
-    child = subprocess.Popen(cmd, env=env)
-    for sig in (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM, signal.SIGINT):  # pause, checkpoint, stop
-        signal.signal(sig, lambda s, _f: child.send_signal(s))
-    return child.wait()
+    held = signals.take()  # what came while this process started goes to every rank
+    if held:
+        env[signals.ENV] = ",".join(str(int(s)) for s in held)
+    with tempfile.TemporaryDirectory(prefix="slosh-ranks-") as tmp:
+        ready = env[signals.READY_ENV] = str(Path(tmp) / "ready")
+        child = subprocess.Popen(cmd, env=env)
+        later: list[int] = []
+
+        def forward(s, _frame):  # pause, checkpoint, stop: mpiexec forwards them to the ranks, once they listen
+            if later or signals.ready_count(ready) < ranks:
+                later.append(s)
+            else:
+                child.send_signal(s)
+
+        for sig in signals.KEPT:
+            signal.signal(sig, forward)
+        while True:
+            try:
+                return child.wait(timeout=0.2)
+            except subprocess.TimeoutExpired:
+                if later and signals.ready_count(ready) >= ranks:
+                    while later:
+                        child.send_signal(later.pop(0))
 
 
 def _strip_ranks(argv: list[str]) -> list[str]:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from solver import __version__, checkpoint, compressibility, physics
+from solver import __version__, checkpoint, compressibility, physics, signals
 from solver.case import Case, CaseError, build_case
 from solver.initial import Particles
 from solver.library import apply_overrides
@@ -90,6 +90,9 @@ class Control:
         signal.signal(signal.SIGTERM, lambda *_: setattr(self, "pause", True))
         signal.signal(signal.SIGUSR2, lambda *_: setattr(self, "checkpoint", True))
         signal.signal(signal.SIGINT, lambda *_: setattr(self, "stop", True))
+        for sig in signals.take():  # those that came while the run started (solver/signals.py)
+            signal.raise_signal(sig)
+        signals.mark_ready()
 
 
 class Runner:

@@ -109,3 +109,25 @@ def test_resume_refuses_physics_changes(tmp_path):
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
     r = slosh("resume", str(tmp_path))
     assert r.returncode == 2 and "no checkpoint to resume from" in r.stderr
+
+
+@pytest.mark.parametrize("ranks,sig,delay,state", [(1, signal.SIGUSR1, 0.2, "paused"), (2, signal.SIGUSR1, 0.6, "paused"),
+                                                    (2, signal.SIGINT, 0.2, "cancelled")])
+def test_signal_while_the_run_starts(tmp_path, reference, ranks, sig, delay, state):
+    """A pause or cancel sent while the program still imports (what a launcher does right
+    after starting a job) is kept for the run (solver/signals.py): it ends paused with a
+    checkpoint or cancelled, with run.json, not killed by the signal's default action."""
+    proc = _start(tmp_path, "--ranks", str(ranks), "--threads", "1")
+    time.sleep(delay)
+    assert not (tmp_path / "status.json").exists(), "the run started before the signal; the test proves nothing"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["state"] == state, run
+    if state == "paused":
+        assert run["last_checkpoint"] == run["steps"]
+        r = slosh("resume", str(tmp_path), "--quiet", "--ranks", str(ranks), "--threads", "1")
+        assert r.returncode == 0, r.stderr
+        if ranks == 1:
+            assert_identical(probes(tmp_path), reference)

@@ -1,0 +1,161 @@
+"""The Slurm launcher: each submission of a job is ``sbatch --parsable`` of the template in
+``deploy/slurm/`` (the run under ``exec`` so Slurm's signals reach it; its ranks under the
+environment's mpiexec inside the allocation). Slurm queues and places the jobs, so there is
+no concurrency limit here.
+
+- queued: submitted, pending in Slurm (``squeue``); running once Slurm starts it;
+- pause: ``scancel --batch --signal=USR1`` (or the Zenoh control message when the jobs
+  stream): checkpoint and exit ``paused``, the allocation is released;
+- resume: a new submission (``slosh resume``) from the checkpoint;
+- cancel: ``scancel --batch --signal=INT`` (the run ends ``cancelled``), then ``scancel``
+  if it is still there after ``kill_wait``; a pending submission is simply ``scancel``-ed;
+- the time limit: ``--signal=B:USR1@grace`` checkpoints and exits the run before it; a job
+  the user did not pause is then resubmitted from that checkpoint;
+- reconcile (every tick and after a gateway restart): ``squeue`` for live submissions, then
+  the run's ``run.json``; ``sacct`` (or ``scontrol show job`` where accounting is off) says why
+  a submission ended without one.
+"""
+
+from __future__ import annotations
+
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+from string import Template
+
+from gateway.launcher import LocalLauncher
+from gateway.store import Job, JobStore
+from solver.states import JobState as S
+
+TEMPLATE = Path(__file__).resolve().parents[1] / "deploy" / "slurm" / "slosh-job.sbatch"
+LIVE = {"PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED", "RESIZING", "SIGNALING",
+        "STAGE_OUT", "REQUEUE_HOLD", "REQUEUE_FED", "RESV_DEL_HOLD", "STOPPED"}
+
+
+class SlurmError(RuntimeError):
+    pass
+
+
+class SlurmLauncher(LocalLauncher):
+    def __init__(self, store: JobStore, *, connect: str | None = None, threads: int = 1, template: Path | None = None,
+                 options: str = "", time_limit: str = "", grace: int = 300, kill_wait: float = 60.0):
+        super().__init__(store, cores=None, connect=connect, threads=threads)
+        self.template = Template((template or TEMPLATE).read_text())
+        self.options = shlex.split(options)
+        self.time_limit = time_limit
+        self.grace = grace
+        self.kill_wait = kill_wait
+        self._stopping: dict[str, float] = {}
+
+    @classmethod
+    def from_settings(cls, store: JobStore, settings) -> "SlurmLauncher":
+        return cls(store, connect=settings.connect, threads=settings.threads, template=settings.slurm_template,
+                   options=settings.slurm_options, time_limit=settings.slurm_time, grace=settings.slurm_grace)
+
+    # ---- Slurm commands ---------------------------------------------------------------
+    def _slurm(self, *cmd: str, check: bool = True) -> str:
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        except FileNotFoundError:
+            raise SlurmError(f"{cmd[0]}: not found (is this a Slurm login node?)") from None
+        except subprocess.TimeoutExpired:
+            raise SlurmError(f"{' '.join(cmd)}: no answer from Slurm in 60 s") from None
+        if check and r.returncode != 0:
+            raise SlurmError(f"{' '.join(cmd)}: {r.stderr.strip() or r.returncode}")
+        return r.stdout
+
+    def script(self, job: Job) -> str:
+        lines = [f"#SBATCH {o}" for o in self.options]
+        if self.time_limit:
+            lines.append(f"#SBATCH --time={self.time_limit}")
+        return self.template.substitute(name=f"slosh-{job.id}"[:64], ranks=job.ranks, threads=self.threads,
+                                        out=job.out_dir, grace=self.grace, sbatch_lines="\n".join(lines),
+                                        command=shlex.join(self.command(job)))
+
+    def start(self, job: Job) -> None:
+        out = Path(job.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        n = sum(1 for _ in out.glob("submission-*.sbatch")) + 1
+        path = out / f"submission-{n}.sbatch"
+        path.write_text(self.script(job))
+        slurm_id = self._slurm("sbatch", "--parsable", str(path)).strip().split(";")[0]
+        note = job.reason if job.reason and "time limit" in job.reason else None  # kept while it runs
+        self.store.update(job.id, state=S.QUEUED, slurm_id=slurm_id, pid=None,
+                          reason=f"Slurm job {slurm_id}" + (f"; {note}" if note else ""))
+
+    def slurm_state(self, job: Job) -> str | None:
+        """squeue's state of the job's submission, None once Slurm no longer lists it as live."""
+        if not job.slurm_id:
+            return None
+        out = self._slurm("squeue", "-h", "-j", job.slurm_id, "-o", "%T", check=False).strip()
+        return out if out in LIVE else None
+
+    def final_slurm_state(self, job: Job) -> str:
+        out = self._slurm("sacct", "-n", "-X", "-P", "-j", job.slurm_id, "-o", "State,ExitCode", check=False).strip()
+        if out:
+            return out.splitlines()[0].replace("|", " exit ")
+        out = self._slurm("scontrol", "show", "job", job.slurm_id, check=False)
+        for tok in out.split():
+            if tok.startswith("JobState="):
+                return tok.split("=", 1)[1]
+        return "unknown (no longer known to Slurm)"
+
+    def command_job(self, job: Job, command: str) -> None:
+        if self.connect:  # the control message, as for local jobs
+            try:
+                self._control(job.id, command)
+                if command == "stop":
+                    self._stopping[job.id] = time.monotonic()
+                return
+            except Exception as err:
+                print(f"gateway: control message to {job.id} failed ({err}); using scancel", file=sys.stderr)
+        sig = "USR1" if command == "pause" else "INT"
+        self._slurm("scancel", "--batch", f"--signal={sig}", job.slurm_id)
+        if command == "stop":
+            self._stopping[job.id] = time.monotonic()
+
+    def withdraw(self, job: Job) -> None:
+        if job.slurm_id:
+            self._slurm("scancel", job.slurm_id, check=False)
+            self.store.update(job.id, slurm_id=None)
+
+    # ---- the loop -------------------------------------------------------------------------
+    def _ended(self, job: Job) -> None:
+        """The submission is gone from Slurm: the run's ``run.json`` says how it ended, if this
+        submission wrote it (it is newer than the submission's script)."""
+        self._stopping.pop(job.id, None)
+        out = Path(job.out_dir)
+        run_json = out / "run.json"
+        scripts = sorted(out.glob("submission-*.sbatch"), key=lambda p: p.stat().st_mtime_ns)
+        if not run_json.exists() or (scripts and run_json.stat().st_mtime_ns < scripts[-1].stat().st_mtime_ns):
+            self.store.update(job.id, state=S.FAILED, pid=None,
+                              reason=f"Slurm job {job.slurm_id} ended {self.final_slurm_state(job)} without the run "
+                                     f"writing run.json (see job.log)")
+            return
+        super()._ended(job)
+        j = self.store.get(job.id)
+        if j.state is S.PAUSED and job.state in (S.RUNNING, S.QUEUED):  # not asked for: the time-limit signal
+            self.store.update(job.id, state=S.QUEUED, resume=True, slurm_id=None,
+                              reason=f"checkpointed before the time limit of Slurm job {job.slurm_id}; resubmitted")
+        elif j.state is S.PAUSED:
+            self.store.update(job.id, slurm_id=None)  # resume is a new submission
+        elif j.state is S.FAILED and j.reason and "died" in j.reason:
+            self.store.update(job.id, reason=f"{j.reason}; Slurm job {job.slurm_id}: {self.final_slurm_state(job)}")
+
+    def tick(self) -> None:
+        with self.lock:
+            jobs, _ = self.store.list(limit=10_000)
+            for j in jobs:
+                if j.state is S.QUEUED and not j.slurm_id:
+                    self.start(j)
+                elif j.state in (S.QUEUED, S.RUNNING, S.PAUSING):
+                    st = self.slurm_state(j)
+                    if st is None:
+                        self._ended(j)
+                    elif st == "RUNNING" and j.state is S.QUEUED:
+                        self.store.update(j.id, state=S.RUNNING, reason=(j.reason or "").partition("; ")[2] or None)
+                    elif j.id in self._stopping and time.monotonic() - self._stopping[j.id] > self.kill_wait:
+                        self._slurm("scancel", j.slurm_id, check=False)
+                        self._stopping.pop(j.id)

@@ -1,0 +1,56 @@
+"""Signals that arrive while a run starts (imports, case building, MPI start-up: seconds) are
+kept and applied once the run's ``Control`` is installed. Without this, a pause or cancel
+sent right after a launcher started a job killed it (SIGUSR1's default action) or raised
+KeyboardInterrupt inside an import, and the run ended without ``run.json``.
+
+``hold()`` is called first thing by the ``slosh`` program; commands that are not runs get
+the default handlers back through ``release()`` (what came meanwhile is re-raised). A run
+relaunched under mpiexec passes what it held to its ranks (``SLOSH_HELD_SIGNALS``) and keeps
+holding what comes until every rank has its handlers (``SLOSH_RANKS_READY``): mpiexec
+forwards signals to ranks that may still be starting their interpreter."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+KEPT = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM, signal.SIGINT)
+ENV = "SLOSH_HELD_SIGNALS"  # what the relaunching process held, passed on to its ranks
+READY_ENV = "SLOSH_RANKS_READY"  # a file each rank appends a line to once its handlers are in place
+_pending: list[int] = []
+
+
+def hold() -> None:
+    for s in KEPT:
+        signal.signal(s, lambda sig, _frame: _pending.append(sig))
+    _pending.extend(int(x) for x in os.environ.pop(ENV, "").split(",") if x.isdigit())
+
+
+def take() -> list[int]:
+    """The signals held so far (and forget them): the caller now handles them."""
+    out = _pending[:]
+    _pending.clear()
+    return out
+
+
+def release() -> None:
+    for s in KEPT:
+        signal.signal(s, signal.default_int_handler if s == signal.SIGINT else signal.SIG_DFL)
+    for s in take():
+        os.kill(os.getpid(), s)
+
+
+def mark_ready() -> None:
+    """This rank handles signals now (the relaunching process forwards them from here on)."""
+    path = os.environ.get(READY_ENV)
+    if path:
+        with open(path, "a") as f:
+            f.write(f"{os.getpid()}\n")
+
+
+def ready_count(path: str) -> int:
+    try:
+        with open(path) as f:
+            return sum(1 for _ in f)
+    except OSError:
+        return 0
