@@ -162,7 +162,7 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path)
     p.set_defaults(func=cmd_down)
     p = sub.add_parser("submit", help="submit a case to the stack's gateway")
-    p.add_argument("case")
+    p.add_argument("case", help="a built-in case, or a case file (sent inline with the files it names)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument("--ranks", type=int, default=1)
     p.add_argument("--wait", action="store_true", help="follow its progress until it ends")
@@ -365,7 +365,7 @@ def cmd_submit(args) -> int:
 
     def go():
         data = _stack_data(args)
-        j = stack.api(data, "POST", "/v1/jobs", {"case": args.case, "overrides": args.overrides, "ranks": args.ranks})
+        j = stack.api(data, "POST", "/v1/jobs", stack.job_body(args.case, args.overrides, args.ranks))
         print(f"submitted {j['jobID']}")
         if args.wait:
             j = stack.wait(data, j["jobID"])
@@ -425,10 +425,11 @@ def _service(fn):
     from services.analytics.offline import InputError
     from services.mcapio import RecordingError
     from services.zsession import ServiceError
+    from solver.case import CaseError
 
     try:
         return fn()
-    except (ServiceError, RecordingError, InputError, OSError) as err:
+    except (ServiceError, RecordingError, InputError, CaseError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -167,6 +167,30 @@ def api(data: Path, method: str, path: str, body: dict | None = None):
         raise ServiceError(f"{method} {path}: {e.code} {e.read().decode(errors='replace')}") from None
 
 
+def job_body(case: str, overrides: list[str], ranks: int) -> dict:
+    """The POST /v1/jobs body: a built-in case by name, or a case file sent inline with the
+    files it names (motion history, RAO table, probe layout) uploaded beside it."""
+    import base64
+
+    from gateway.inputs import FILE_FIELDS
+    from solver.library import builtin_names, read_case_data
+
+    if case in builtin_names() and not Path(case).exists():
+        return {"case": case, "overrides": overrides, "ranks": ranks}
+    data, base = read_case_data(case)
+    files: dict[str, str] = {}
+    for table, key in FILE_FIELDS:
+        sub = data.get(table)
+        if isinstance(sub, dict) and isinstance(sub.get(key), str):
+            path = (base / sub[key]) if base is not None else Path(sub[key])
+            if not path.is_file():
+                raise ServiceError(f"{case}: {table}.{key}: no file {path}")
+            name = path.name
+            files[name] = base64.b64encode(path.read_bytes()).decode()
+            data[table] = {**sub, key: name}
+    return {"case": data, "overrides": overrides, "ranks": ranks, "files": files}
+
+
 def line(j: dict) -> str:
     p = j.get("progress")
     prog = f"{100 * p['fraction']:5.1f}% {p['steps_per_s']:.1f} steps/s" if p else "  -"

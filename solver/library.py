@@ -50,10 +50,12 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 
 
 def deep_merge(base: dict, over: dict) -> dict:
-    """``over`` on top of ``base``: tables merge key by key, anything else replaces."""
+    """``over`` on top of ``base``: tables merge key by key, anything else replaces; a table
+    that names another ``kind`` (a file motion over a harmonic one) replaces the table."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        merge = isinstance(v, dict) and isinstance(out.get(k), dict) and v.get("kind", out[k].get("kind")) == out[k].get("kind")
+        out[k] = deep_merge(out[k], v) if merge else v
     return out
 
 

@@ -242,3 +242,24 @@ def test_inline_case_with_uploaded_motion_and_confined_paths(gateway):
         assert code == 422 and field in json.dumps(body), (c if isinstance(c, str) else c.get("motion"), files, body)
     for d in (data / "jobs").iterdir():  # a refused submission leaves nothing behind
         assert call(base, "GET", f"/v1/jobs/{d.name}", token=VIEW)[0] == 200, d
+
+
+def test_a_case_file_is_sent_inline_with_its_files(gateway, tmp_path):
+    """`slosh submit my-case.toml` (services.stack.job_body): the case inline, the motion file
+    it names uploaded beside it."""
+    from services.stack import job_body
+
+    base, data = gateway
+    (tmp_path / "hist").mkdir()
+    csv = "t,surge,sway,heave,roll,pitch,yaw\n" + "".join(f"{i / 100:.2f},0,{0.01 * (i / 100) ** 2:.6f},0,0,0,0\n"
+                                                          for i in range(301))
+    (tmp_path / "hist" / "sway.csv").write_text(csv)
+    (tmp_path / "my-case.toml").write_text('extends = "sloshing-2d"\nname = "my-case"\n[motion]\nkind = "file"\n'
+                                           'path = "hist/sway.csv"\npivot = [0.0, 0.5, 0.3]\n')
+    body = job_body(str(tmp_path / "my-case.toml"), QUICK["overrides"], 1)
+    assert body["case"]["motion"]["path"] == "sway.csv" and list(body["files"]) == ["sway.csv"]
+    code, job, _ = call(base, "POST", "/v1/jobs", body)
+    assert code == 201, job
+    assert (data / "jobs" / job["jobID"] / "inputs" / "sway.csv").read_text() == csv
+    assert call(base, "POST", f"/v1/jobs/{job['jobID']}/cancel")[0] == 200
+    assert job_body("sloshing-2d", [], 2) == {"case": "sloshing-2d", "overrides": [], "ranks": 2}

@@ -86,3 +86,12 @@ def test_cli_cases_show_and_schema():
     r = slosh("case", "schema")
     schema = json.loads(r.stdout)
     assert schema["additionalProperties"] is False and "resolution" in schema["properties"]
+
+
+def test_extends_with_another_kind_replaces_the_table():
+    from solver.library import deep_merge
+
+    base = {"motion": {"kind": "harmonic", "dof": "sway", "amplitude": 0.03}, "tank": {"kind": "box", "length": 1.0}}
+    out = deep_merge(base, {"motion": {"kind": "file", "path": "m.csv"}, "tank": {"length": 2.0}})
+    assert out["motion"] == {"kind": "file", "path": "m.csv"}  # not a file motion with harmonic leftovers
+    assert out["tank"] == {"kind": "box", "length": 2.0}  # same (or unnamed) kind: merged key by key
