@@ -96,9 +96,11 @@ def test_jobs_page_submit_watch_pause(tmp_path):
         assert r.returncode == 0, r.stderr
         st = json.loads((tmp_path / "jobs" / jid / "analytics" / "stats.json").read_text())
         row.find_element(By.CSS_SELECTOR, "button.stats-toggle").click()
-        table = until(lambda: d.find_elements(By.CSS_SELECTOR, f'tr[data-stats-for="{jid}"] table.stats-table'), 10,
-                      "the statistics table")[0]
-        cells = [[c.text for c in tr.find_elements(By.TAG_NAME, "td")] for tr in table.find_elements(By.TAG_NAME, "tr")[1:]]
+        until(lambda: d.find_elements(By.CSS_SELECTOR, f'tr[data-stats-for="{jid}"] table.stats-table'), 10,
+              "the statistics table")
+        cells = d.execute_script(  # read in one go: the page redraws the table when the statistics change
+            "const t = document.querySelector(`tr[data-stats-for='${arguments[0]}'] table.stats-table`);"
+            "return [...t.rows].slice(1).map((r) => [...r.cells].map((c) => c.textContent));", jid)
         assert [c[0] for c in cells] == [r["probe"] for r in st["rows"]]
         assert [int(c[1]) for c in cells] == [r["count"] for r in st["rows"]]
         if os.environ.get("SLOSH_SCREENSHOT"):
