@@ -48,7 +48,7 @@ def test_schemathesis_finds_no_server_error(standin, token):
            "--report", "ndjson", "--report-ndjson-path", str(report)]
     if token:
         cmd += ["--header", f"Authorization: Bearer {token}"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp)  # its cache stays in tmp
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:] + (tmp / "gateway.log").read_text()[-3000:]
     events = [json.loads(line) for line in report.read_text().splitlines() if line.strip()]
     assert len(events) > 20  # it did exercise the API
