@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml deploy/system-packages.txt
 demo: install
 	$(BIN)/slosh up --data demo-stack
 	$(BIN)/slosh submit lng-sw-2d-quick --wait --data demo-stack
-	@echo "the stack is still up (viewer, API); stop it with: $(BIN)/slosh down --data demo-stack"
+	@echo "the stack is still up (jobs page http://127.0.0.1:8080/, API docs /docs, Rerun viewer); stop it with: $(BIN)/slosh down --data demo-stack"
 
 test: install
 	$(BIN)/python -m pytest -q
