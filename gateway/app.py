@@ -14,6 +14,7 @@ import re
 import secrets
 import shutil
 import sqlite3
+import sys
 import threading
 import uuid
 from contextlib import asynccontextmanager
@@ -168,7 +169,10 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        launcher.tick()  # reconcile what ran while the gateway was down
+        try:
+            launcher.tick()  # reconcile what ran while the gateway was down
+        except Exception as err:  # the loop retries; the API must come up anyway
+            print(f"gateway launcher: {err}", file=sys.stderr)
         t = threading.Thread(target=launcher.run_forever, args=(stop,), daemon=True)
         t.start()
         yield
@@ -238,8 +242,8 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     @jobs.post("", status_code=201, operation_id="submitJob", responses={201: {"links": JOB_LINKS}})
     def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
-        job_id = f"{(body.case if isinstance(body.case, str) else str(body.case.get('name', 'case')))[:40]}-{uuid.uuid4().hex[:8]}"
-        job_id = re.sub(r"[^A-Za-z0-9._-]", "_", job_id)
+        name = re.sub(r"[^A-Za-z0-9._-]", "_", body.case if isinstance(body.case, str) else str(body.case.get("name", "case")))
+        job_id = f"{name.lstrip('-.')[:40] or 'case'}-{uuid.uuid4().hex[:8]}"  # never an option or a dot name
         out = s.data / "jobs" / job_id
         try:
             if isinstance(body.case, str):
@@ -273,6 +277,9 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
     def act(job_id: str, action: Literal["pause", "resume", "cancel"]) -> JobPublic:
         with launcher.lock:
             job = find(job_id)
+            if job.state is JobState.QUEUED and launcher.started(job):  # Slurm started it since the last look
+                store.update(job_id, state=JobState.RUNNING)
+                job = find(job_id)
             try:
                 target = after(job.state, action)
             except Conflict as err:

@@ -66,5 +66,28 @@ def confine_paths(data: dict, *, uploads: Path, shared: Path, base: Path | None)
         if not real.is_file():
             raise ValueError(f"{table}.{key}: no file {value!r} (upload it with the job in 'files', or put it in "
                              f"the gateway's inputs directory)")
+        _no_outside_refs(real, f"{table}.{key}")
         out[table] = {**sub, key: str(real)}
     return out
+
+
+def _no_outside_refs(path: Path, field: str) -> None:
+    """An HDF5 file may point at other files (external links, external or virtual datasets);
+    one named by a job may not, or reading it would read outside the allowed places."""
+    with open(path, "rb") as f:
+        if f.read(8) != b"\x89HDF\r\n\x1a\n":
+            return
+    import h5py
+
+    bad: list[str] = []
+    try:
+        with h5py.File(path, "r") as h5:
+            h5.visititems_links(lambda name, link: bad.append(name) if isinstance(link, h5py.ExternalLink) else None)
+            if not bad:
+                h5.visititems(lambda name, obj: bad.append(name) if isinstance(obj, h5py.Dataset)
+                              and (obj.external or obj.is_virtual) else None)
+    except OSError as err:
+        raise ValueError(f"{field}: {path.name}: not a readable HDF5 file ({err})") from None
+    if bad:
+        raise ValueError(f"{field}: {path.name}: refers to other files ({', '.join(bad[:3])}): external links and "
+                         f"external or virtual datasets are not accepted")

@@ -84,6 +84,10 @@ class LocalLauncher:
         self._session.put(wire.key(job_id, "control"), wire.models.Control(command=command, by="gateway").encode(),
                           attachment=Envelope.now(self._control_seq, 0).pack())
 
+    def started(self, job: Job) -> bool:
+        """Whether a job the store has queued is in fact running (never here: start() records it)."""
+        return False
+
     def withdraw(self, job: Job) -> None:
         """A queued job is paused or cancelled: nothing runs here yet (Slurm cancels its submission)."""
 

@@ -30,6 +30,7 @@ from gateway.store import Job, JobStore
 from solver.states import JobState as S
 
 TEMPLATE = Path(__file__).resolve().parents[1] / "deploy" / "slurm" / "slosh-job.sbatch"
+CANCEL_REQUESTED = "cancel requested"
 LIVE = {"PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED", "RESIZING", "SIGNALING",
         "STAGE_OUT", "REQUEUE_HOLD", "REQUEUE_FED", "RESV_DEL_HOLD", "STOPPED"}
 
@@ -80,17 +81,37 @@ class SlurmLauncher(LocalLauncher):
         n = sum(1 for _ in out.glob("submission-*.sbatch")) + 1
         path = out / f"submission-{n}.sbatch"
         path.write_text(self.script(job))
-        slurm_id = self._slurm("sbatch", "--parsable", str(path)).strip().split(";")[0]
+        try:
+            slurm_id = self._slurm("sbatch", "--parsable", str(path)).strip().split(";")[0]
+        except SlurmError as err:  # a bad partition, a --time over the limit...: say so, do not retry
+            self.store.update(job.id, state=S.FAILED, reason=f"sbatch refused the submission: {err}")
+            return
         note = job.reason if job.reason and "time limit" in job.reason else None  # kept while it runs
         self.store.update(job.id, state=S.QUEUED, slurm_id=slurm_id, pid=None,
                           reason=f"Slurm job {slurm_id}" + (f"; {note}" if note else ""))
 
-    def slurm_state(self, job: Job) -> str | None:
-        """squeue's state of the job's submission, None once Slurm no longer lists it as live."""
-        if not job.slurm_id:
+    def live(self) -> dict[str, str] | None:
+        """squeue's state of each live submission of this user; None when squeue cannot answer
+        (the controller is unreachable: nothing is concluded from that)."""
+        try:
+            r = subprocess.run(["squeue", "--me", "-h", "-o", "%i %T"], capture_output=True, text=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired) as err:
+            print(f"gateway: squeue: {err}", file=sys.stderr)
             return None
-        out = self._slurm("squeue", "-h", "-j", job.slurm_id, "-o", "%T", check=False).strip()
-        return out if out in LIVE else None
+        if r.returncode != 0:
+            print(f"gateway: squeue: {r.stderr.strip()}", file=sys.stderr)
+            return None
+        states = {}
+        for ln in r.stdout.splitlines():
+            parts = ln.split()
+            if len(parts) == 2 and parts[1] in LIVE:
+                states[parts[0]] = parts[1]
+        return states
+
+    def started(self, job: Job) -> bool:
+        """Slurm has started the submission of a job the store still has queued."""
+        live = self.live() if job.slurm_id else None
+        return bool(live) and live.get(job.slurm_id, "PENDING") != "PENDING"
 
     def final_slurm_state(self, job: Job) -> str:
         out = self._slurm("sacct", "-n", "-X", "-P", "-j", job.slurm_id, "-o", "State,ExitCode", check=False).strip()
@@ -103,22 +124,21 @@ class SlurmLauncher(LocalLauncher):
         return "unknown (no longer known to Slurm)"
 
     def command_job(self, job: Job, command: str) -> None:
+        if command == "stop":  # kept in the store: a restarted gateway still knows it was cancelled
+            self.store.update(job.id, reason=CANCEL_REQUESTED)
+            self._stopping[job.id] = time.monotonic()
         if self.connect:  # the control message, as for local jobs
             try:
                 self._control(job.id, command)
-                if command == "stop":
-                    self._stopping[job.id] = time.monotonic()
                 return
             except Exception as err:
                 print(f"gateway: control message to {job.id} failed ({err}); using scancel", file=sys.stderr)
         sig = "USR1" if command == "pause" else "INT"
         self._slurm("scancel", "--batch", f"--signal={sig}", job.slurm_id)
-        if command == "stop":
-            self._stopping[job.id] = time.monotonic()
 
     def withdraw(self, job: Job) -> None:
-        if job.slurm_id:
-            self._slurm("scancel", job.slurm_id, check=False)
+        if job.slurm_id:  # pending (app.act asked `started` first): nothing ran, nothing to keep
+            self._slurm("scancel", job.slurm_id)
             self.store.update(job.id, slurm_id=None)
 
     # ---- the loop -------------------------------------------------------------------------
@@ -130,13 +150,19 @@ class SlurmLauncher(LocalLauncher):
         run_json = out / "run.json"
         scripts = sorted(out.glob("submission-*.sbatch"), key=lambda p: p.stat().st_mtime_ns)
         if not run_json.exists() or (scripts and run_json.stat().st_mtime_ns < scripts[-1].stat().st_mtime_ns):
+            if job.reason == CANCEL_REQUESTED:  # killed by the final scancel before it wrote run.json
+                self.store.update(job.id, state=S.CANCELLED, pid=None, reason="cancelled (scancel)")
+                return
             self.store.update(job.id, state=S.FAILED, pid=None,
                               reason=f"Slurm job {job.slurm_id} ended {self.final_slurm_state(job)} without the run "
                                      f"writing run.json (see job.log)")
             return
+        cancel = job.reason == CANCEL_REQUESTED
         super()._ended(job)
         j = self.store.get(job.id)
-        if j.state is S.PAUSED and job.state in (S.RUNNING, S.QUEUED):  # not asked for: the time-limit signal
+        if cancel and j.state is not S.COMPLETED:  # whatever the run wrote (a checkpoint on SIGTERM...)
+            self.store.update(job.id, state=S.CANCELLED, reason=None, resume=False)
+        elif j.state is S.PAUSED and job.state in (S.RUNNING, S.QUEUED):  # not asked for: the time-limit signal
             self.store.update(job.id, state=S.QUEUED, resume=True, slurm_id=None,
                               reason=f"checkpointed before the time limit of Slurm job {job.slurm_id}; resubmitted")
         elif j.state is S.PAUSED:
@@ -145,17 +171,27 @@ class SlurmLauncher(LocalLauncher):
             self.store.update(job.id, reason=f"{j.reason}; Slurm job {job.slurm_id}: {self.final_slurm_state(job)}")
 
     def tick(self) -> None:
+        live = self.live()  # one squeue per tick, outside the lock the API needs
         with self.lock:
             jobs, _ = self.store.list(limit=10_000)
             for j in jobs:
-                if j.state is S.QUEUED and not j.slurm_id:
-                    self.start(j)
-                elif j.state in (S.QUEUED, S.RUNNING, S.PAUSING):
-                    st = self.slurm_state(j)
-                    if st is None:
-                        self._ended(j)
-                    elif st == "RUNNING" and j.state is S.QUEUED:
-                        self.store.update(j.id, state=S.RUNNING, reason=(j.reason or "").partition("; ")[2] or None)
-                    elif j.id in self._stopping and time.monotonic() - self._stopping[j.id] > self.kill_wait:
-                        self._slurm("scancel", j.slurm_id, check=False)
-                        self._stopping.pop(j.id)
+                try:
+                    self._tick_job(j, live)
+                except Exception as err:  # one job's trouble never stops the others
+                    print(f"gateway: {j.id}: {err}", file=sys.stderr)
+
+    def _tick_job(self, j: Job, live: dict[str, str] | None) -> None:
+        if j.state is S.QUEUED and not j.slurm_id:
+            self.start(j)
+        elif j.state in (S.QUEUED, S.RUNNING, S.PAUSING) and j.slurm_id and live is not None:
+            st = live.get(j.slurm_id)
+            if st is None:
+                self._ended(j)
+            elif st != "PENDING" and j.state is S.QUEUED:
+                self.store.update(j.id, state=S.RUNNING, reason=(j.reason or "").partition("; ")[2] or None)
+            elif j.id in self._stopping and time.monotonic() - self._stopping[j.id] > self.kill_wait:
+                self._slurm("scancel", j.slurm_id, check=False)
+                self._stopping.pop(j.id)
+
+    def run_forever(self, stop, every: float = 2.0) -> None:  # squeue every 2 s is gentle on slurmctld
+        super().run_forever(stop, every)

@@ -185,8 +185,12 @@ def job_body(case: str, overrides: list[str], ranks: int) -> dict:
             path = (base / sub[key]) if base is not None else Path(sub[key])
             if not path.is_file():
                 raise ServiceError(f"{case}: {table}.{key}: no file {path}")
-            name = path.name
-            files[name] = base64.b64encode(path.read_bytes()).decode()
+            blob = base64.b64encode(path.read_bytes()).decode()
+            name, n = path.name, 1
+            while files.get(name, blob) != blob:  # two different files of one name: number the second
+                n += 1
+                name = f"{n}-{path.name}"
+            files[name] = blob
             data[table] = {**sub, key: name}
     return {"case": data, "overrides": overrides, "ranks": ranks, "files": files}
 

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numba
@@ -110,27 +111,32 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
     env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
-    held = signals.take()  # what came while this process started goes to every rank
-    if held:
-        env[signals.ENV] = ",".join(str(int(s)) for s in held)
     with tempfile.TemporaryDirectory(prefix="slosh-ranks-") as tmp:
         ready = env[signals.READY_ENV] = str(Path(tmp) / "ready")
-        child = subprocess.Popen(cmd, env=env)
         later: list[int] = []
+        child = None
+        since = time.monotonic()
+
+        def listening() -> bool:  # rank 0 says so after a barrier; never wait for it forever
+            return signals.ready_count(ready) > 0 or time.monotonic() - since > signals.READY_TIMEOUT
 
         def forward(s, _frame):  # pause, checkpoint, stop: mpiexec forwards them to the ranks, once they listen
-            if later or signals.ready_count(ready) < ranks:
+            if child is None or later or not listening():
                 later.append(s)
             else:
                 child.send_signal(s)
 
-        for sig in signals.KEPT:
+        for sig in signals.KEPT:  # from here on nothing is lost: forward() keeps what comes early
             signal.signal(sig, forward)
+        held = signals.take()  # what came while this process started goes to every rank
+        if held:
+            env[signals.ENV] = ",".join(str(int(s)) for s in held)
+        child = subprocess.Popen(cmd, env=env)
         while True:
             try:
                 return child.wait(timeout=0.2)
             except subprocess.TimeoutExpired:
-                if later and signals.ready_count(ready) >= ranks:
+                if later and listening():
                     while later:
                         child.send_signal(later.pop(0))
 
@@ -165,6 +171,7 @@ def cmd_run(args) -> int:
         control = Control()
         control.install_signals()
         comm = mpi_comm()
+        signals.ranks_listen(comm)
         sinks = extra_sinks(args, control, out, comm)
         summary = run_case(case, out, progress=not args.quiet, control=control, comm=comm, extra_sinks=sinks)
     except (CaseError, MotionError, SinkError) as err:
@@ -213,6 +220,7 @@ def cmd_resume(args) -> int:
     control = Control()
     control.install_signals()
     comm = mpi_comm()
+    signals.ranks_listen(comm)
     try:
         sinks = extra_sinks(args, control, args.dir, comm)
         summary = resume_run(args.dir, args.overrides, progress=not args.quiet, control=control,

@@ -92,7 +92,6 @@ class Control:
         signal.signal(signal.SIGINT, lambda *_: setattr(self, "stop", True))
         for sig in signals.take():  # those that came while the run started (solver/signals.py)
             signal.raise_signal(sig)
-        signals.mark_ready()
 
 
 class Runner:

@@ -6,7 +6,8 @@ KeyboardInterrupt inside an import, and the run ended without ``run.json``.
 ``hold()`` is called first thing by the ``slosh`` program; commands that are not runs get
 the default handlers back through ``release()`` (what came meanwhile is re-raised). A run
 relaunched under mpiexec passes what it held to its ranks (``SLOSH_HELD_SIGNALS``) and keeps
-holding what comes until every rank has its handlers (``SLOSH_RANKS_READY``): mpiexec
+holding what comes until every rank has its handlers (``SLOSH_RANKS_READY``, written by
+rank 0 after a barrier; at most ``READY_TIMEOUT``): mpiexec
 forwards signals to ranks that may still be starting their interpreter."""
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import signal
 
 KEPT = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM, signal.SIGINT)
 ENV = "SLOSH_HELD_SIGNALS"  # what the relaunching process held, passed on to its ranks
-READY_ENV = "SLOSH_RANKS_READY"  # a file each rank appends a line to once its handlers are in place
+READY_ENV = "SLOSH_RANKS_READY"  # a file rank 0 writes once every rank's handlers are in place
+READY_TIMEOUT = 120.0  # [s] after which the relauncher forwards signals anyway
 _pending: list[int] = []
 
 
@@ -40,12 +42,20 @@ def release() -> None:
         os.kill(os.getpid(), s)
 
 
-def mark_ready() -> None:
-    """This rank handles signals now (the relaunching process forwards them from here on)."""
+def ranks_listen(comm) -> None:
+    """Every rank has its handlers (called after ``Control.install_signals``): rank 0 tells the
+    relaunching process, through a file on its own node, once all have passed a barrier."""
     path = os.environ.get(READY_ENV)
-    if path:
-        with open(path, "a") as f:
-            f.write(f"{os.getpid()}\n")
+    if not path:
+        return
+    if comm is not None:
+        comm.Barrier()
+    if comm is None or comm.rank == 0:
+        try:
+            with open(path, "a") as f:
+                f.write(f"{os.getpid()}\n")
+        except OSError:  # rank 0 on another node than the relauncher: it forwards after READY_TIMEOUT
+            pass
 
 
 def ready_count(path: str) -> int:

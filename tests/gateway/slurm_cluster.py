@@ -12,6 +12,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from dashboards.service import _die_with_parent as die_with_parent
+
 CONF = """\
 ClusterName=slosh-test
 SlurmctldHost=localhost(127.0.0.1)
@@ -75,10 +77,21 @@ class SlurmCluster:
         self._spawn(["slurmd", "-D", "-N", "localhost", "-f", str(r / "slurm.conf")], "slurmd")
         self._wait(lambda: self.node_state() in ("idle", "mixed", "allocated"), timeout, "the node to be idle")
 
+    def restart_controller(self, down: float) -> None:
+        """slurmctld stopped for ``down`` seconds and started again (its state is saved)."""
+        ctld = next(p for p in self.procs if p.args[0].endswith("slurmctld"))
+        ctld.terminate()
+        ctld.wait(30)
+        self.procs.remove(ctld)
+        time.sleep(down)
+        self._spawn(["slurmctld", "-D", "-f", str(self.root / "slurm.conf")], "slurmctld")  # -D without -i: recover
+        self._wait(lambda: self.node_state() in ("idle", "mixed", "allocated"), 60, "the controller to be back")
+
     def _spawn(self, cmd: list[str], name: str) -> None:
         exe = shutil.which(cmd[0]) or f"/usr/sbin/{cmd[0]}"
         self.procs.append(subprocess.Popen([exe, *cmd[1:]], env=self.env, stdout=open(self.root / f"{name}.out", "w"),
-                                           stderr=subprocess.STDOUT, start_new_session=True))
+                                           stderr=subprocess.STDOUT, start_new_session=True,
+                                           preexec_fn=die_with_parent))  # no orphan daemons if the test is killed
 
     def _wait(self, cond, timeout: float, what: str) -> None:
         end = time.monotonic() + timeout

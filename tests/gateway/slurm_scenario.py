@@ -95,6 +95,14 @@ def main(root: Path) -> int:
         assert wait_state(base, jid, {"completed", "failed"}, 300)["status"] == "completed"
         step("gateway SIGKILLed mid-run and restarted: the Slurm job completed and shows completed")
 
+        # 2b. the controller restarted mid-run (squeue waits or fails meanwhile; nothing is concluded from that)
+        jid = call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "overrides": QUICK["overrides"][:1] + ["time.t_end=6"]})[1]["jobID"]
+        wait_state(base, jid, {"running"}, 120)
+        cluster.restart_controller(down=6.0)
+        assert call(base, "GET", f"/v1/jobs/{jid}", token=VIEW)[1]["status"] in ("running", "completed")
+        assert wait_state(base, jid, {"completed", "failed"}, 300)["status"] == "completed"
+        step("slurmctld restarted mid-run (6 s down): the job stayed running and completed")
+
         # 3. cancel a running job (scancel --signal=INT) and a pending one (scancel)
         long = {"case": "sloshing-2d", "overrides": QUICK["overrides"][:1] + ["time.t_end=60"], "ranks": 2}
         a = call(base, "POST", "/v1/jobs", long)[1]["jobID"]

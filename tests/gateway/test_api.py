@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
+from dashboards.service import _die_with_parent as die_with_parent
 from gateway.states import ACTIONS, TABLE, Conflict, after
 from solver.states import JobState
 from tests.services.conftest import free_port
@@ -40,7 +41,7 @@ def start_gateway(data: Path, port: int, *, env: dict | None = None, connect: st
     env = {**(env or os.environ), "SLOSH_GATEWAY_TOKENS": f"{OP}:operator,{VIEW}:viewer", "SLOSH_GATEWAY_THREADS": "1",
            "SLOSH_GATEWAY_CORES": "2"}
     cmd = [str(Path(sys.executable).parent / "slosh"), "gateway", "--data", str(data), "--port", str(port)]
-    p = subprocess.Popen(cmd + (["--connect", connect] if connect else []), env=env,
+    p = subprocess.Popen(cmd + (["--connect", connect] if connect else []), env=env, preexec_fn=die_with_parent,
                          stdout=open(data / f"gateway-{time.monotonic_ns()}.log", "w"), stderr=subprocess.STDOUT)
     end = time.monotonic() + 60
     while time.monotonic() < end:
@@ -263,3 +264,23 @@ def test_a_case_file_is_sent_inline_with_its_files(gateway, tmp_path):
     assert (data / "jobs" / job["jobID"] / "inputs" / "sway.csv").read_text() == csv
     assert call(base, "POST", f"/v1/jobs/{job['jobID']}/cancel")[0] == 200
     assert job_body("sloshing-2d", [], 2) == {"case": "sloshing-2d", "overrides": [], "ranks": 2}
+
+
+def test_an_hdf5_input_may_not_point_at_other_files(gateway, tmp_path):
+    """A motion history in HDF5 with an external link or an external dataset would make the
+    run read a file outside the job: refused with the field named."""
+    import base64
+
+    base, data = gateway
+    case = call(base, "GET", "/v1/cases/sloshing-2d", token=VIEW)[1]
+    for kind in ("link", "external"):
+        path = tmp_path / f"{kind}.h5"
+        with h5py.File(path, "w") as f:
+            if kind == "link":
+                f["t"] = h5py.ExternalLink("/etc/hostname", "/")
+            else:
+                f.create_dataset("t", shape=(4,), dtype="u1", external=[("/etc/hostname", 0, 4)])
+        body = {"case": {**case, "motion": {"kind": "file", "path": f"{kind}.h5"}}, "overrides": QUICK["overrides"],
+                "files": {f"{kind}.h5": base64.b64encode(path.read_bytes()).decode()}}
+        code, out, _ = call(base, "POST", "/v1/jobs", body)
+        assert code == 422 and "motion.path" in out["detail"] and "other files" in out["detail"], out
