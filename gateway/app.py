@@ -14,7 +14,6 @@ import re
 import secrets
 import shutil
 import sqlite3
-import sys
 import threading
 import uuid
 from contextlib import asynccontextmanager
@@ -169,10 +168,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        try:
-            launcher.tick()  # reconcile what ran while the gateway was down
-        except Exception as err:  # the loop retries; the API must come up anyway
-            print(f"gateway launcher: {err}", file=sys.stderr)
+        launcher.reconcile()  # what ran while the gateway was down
         t = threading.Thread(target=launcher.run_forever, args=(stop,), daemon=True)
         t.start()
         yield

@@ -142,12 +142,16 @@ class LocalLauncher:
                 self.start(self.store.get(j.id))
                 busy += j.ranks * self.threads
 
+    def reconcile(self) -> None:
+        """One tick whose errors are reported, never raised (the API stays up, the loop goes on)."""
+        try:
+            self.tick()
+        except Exception as err:
+            print(f"gateway launcher: {err}", file=sys.stderr)
+
     def run_forever(self, stop: threading.Event, every: float = 0.5) -> None:
         while not stop.wait(every):
-            try:
-                self.tick()
-            except Exception as err:  # keep reconciling whatever one job does
-                print(f"gateway launcher: {err}", file=sys.stderr)
+            self.reconcile()
 
     def is_final(self, job: Job) -> bool:
         return job.state in FINAL

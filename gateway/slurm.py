@@ -48,7 +48,6 @@ class SlurmLauncher(LocalLauncher):
         self.time_limit = time_limit
         self.grace = grace
         self.kill_wait = kill_wait
-        self._stopping: dict[str, float] = {}
 
     @classmethod
     def from_settings(cls, store: JobStore, settings) -> "SlurmLauncher":
@@ -61,6 +60,8 @@ class SlurmLauncher(LocalLauncher):
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
         except FileNotFoundError:
             raise SlurmError(f"{cmd[0]}: not found (is this a Slurm login node?)") from None
+        except OSError as err:
+            raise SlurmError(f"{cmd[0]}: {err}") from None
         except subprocess.TimeoutExpired:
             raise SlurmError(f"{' '.join(cmd)}: no answer from Slurm in 60 s") from None
         if check and r.returncode != 0:
@@ -94,15 +95,12 @@ class SlurmLauncher(LocalLauncher):
         """squeue's state of each live submission of this user; None when squeue cannot answer
         (the controller is unreachable: nothing is concluded from that)."""
         try:
-            r = subprocess.run(["squeue", "--me", "-h", "-o", "%i %T"], capture_output=True, text=True, timeout=60)
-        except (OSError, subprocess.TimeoutExpired) as err:
-            print(f"gateway: squeue: {err}", file=sys.stderr)
-            return None
-        if r.returncode != 0:
-            print(f"gateway: squeue: {r.stderr.strip()}", file=sys.stderr)
+            out = self._slurm("squeue", "--me", "-h", "-o", "%i %T")
+        except SlurmError as err:
+            print(f"gateway: {err}", file=sys.stderr)
             return None
         states = {}
-        for ln in r.stdout.splitlines():
+        for ln in out.splitlines():
             parts = ln.split()
             if len(parts) == 2 and parts[1] in LIVE:
                 states[parts[0]] = parts[1]
@@ -124,9 +122,8 @@ class SlurmLauncher(LocalLauncher):
         return "unknown (no longer known to Slurm)"
 
     def command_job(self, job: Job, command: str) -> None:
-        if command == "stop":  # kept in the store: a restarted gateway still knows it was cancelled
+        if command == "stop":  # kept in the store (and when: updated_ns): a restarted gateway still knows
             self.store.update(job.id, reason=CANCEL_REQUESTED)
-            self._stopping[job.id] = time.monotonic()
         if self.connect:  # the control message, as for local jobs
             try:
                 self._control(job.id, command)
@@ -145,7 +142,6 @@ class SlurmLauncher(LocalLauncher):
     def _ended(self, job: Job) -> None:
         """The submission is gone from Slurm: the run's ``run.json`` says how it ended, if this
         submission wrote it (it is newer than the submission's script)."""
-        self._stopping.pop(job.id, None)
         out = Path(job.out_dir)
         run_json = out / "run.json"
         scripts = sorted(out.glob("submission-*.sbatch"), key=lambda p: p.stat().st_mtime_ns)
@@ -189,9 +185,8 @@ class SlurmLauncher(LocalLauncher):
                 self._ended(j)
             elif st != "PENDING" and j.state is S.QUEUED:
                 self.store.update(j.id, state=S.RUNNING, reason=(j.reason or "").partition("; ")[2] or None)
-            elif j.id in self._stopping and time.monotonic() - self._stopping[j.id] > self.kill_wait:
-                self._slurm("scancel", j.slurm_id, check=False)
-                self._stopping.pop(j.id)
+            elif j.reason == CANCEL_REQUESTED and time.time_ns() - j.updated_ns > self.kill_wait * 1e9:
+                self._slurm("scancel", j.slurm_id, check=False)  # the run did not stop on SIGINT
 
     def run_forever(self, stop, every: float = 2.0) -> None:  # squeue every 2 s is gentle on slurmctld
         super().run_forever(stop, every)

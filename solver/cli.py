@@ -118,7 +118,7 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
         since = time.monotonic()
 
         def listening() -> bool:  # rank 0 says so after a barrier; never wait for it forever
-            return signals.ready_count(ready) > 0 or time.monotonic() - since > signals.READY_TIMEOUT
+            return signals.ready(ready) or time.monotonic() - since > signals.READY_TIMEOUT
 
         def forward(s, _frame):  # pause, checkpoint, stop: mpiexec forwards them to the ranks, once they listen
             if child is None or later or not listening():

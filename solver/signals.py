@@ -52,15 +52,10 @@ def ranks_listen(comm) -> None:
         comm.Barrier()
     if comm is None or comm.rank == 0:
         try:
-            with open(path, "a") as f:
-                f.write(f"{os.getpid()}\n")
+            open(path, "x").close()
         except OSError:  # rank 0 on another node than the relauncher: it forwards after READY_TIMEOUT
             pass
 
 
-def ready_count(path: str) -> int:
-    try:
-        with open(path) as f:
-            return sum(1 for _ in f)
-    except OSError:
-        return 0
+def ready(path: str) -> bool:
+    return os.path.exists(path)
