@@ -37,7 +37,7 @@ from dashboards.blueprint import APP_ID
 from dashboards.bridge import Bridge, BridgeOptions
 from services import wire
 from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, ServiceError, open_session
+from services.zsession import Credentials, ServiceError, open_session, stop_on_signals
 
 STREAMS = ("meta", "probes", "motion", "status", "particles", "particles_info", "impacts", "stats")
 
@@ -206,7 +206,5 @@ class Viewer:
 
 
 def main(cfg: ViewerConfig, stop: threading.Event | None = None) -> int:
-    stop = stop or threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals(stop)
     return Viewer(cfg).run(stop)

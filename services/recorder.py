@@ -20,7 +20,6 @@ construction:
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import threading
 import time
@@ -34,7 +33,7 @@ from services import wire
 from services.mcapio import SEGMENT_RE, FileReport, SegmentWriter, iter_file, segment_name, segments, write_index
 from services.seqtrack import SeqTracker
 from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, open_session
+from services.zsession import Credentials, open_session, stop_on_signals
 
 _FINAL = {"completed", "failed", "cancelled", "paused"}
 
@@ -302,7 +301,5 @@ class Recorder:
 
 
 def main(cfg: RecorderConfig, stop: threading.Event | None = None, ready=None) -> int:
-    stop = stop or threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals(stop)
     return Recorder(cfg).run(stop, ready)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 import threading
 from dataclasses import dataclass, field
@@ -24,7 +23,8 @@ from pathlib import Path
 import zenoh
 
 from services.wire.keys import ROOT
-from services.zsession import DEFAULT_ENDPOINT, ServiceError, User, default_users_file, read_users, write_default_users
+from services.zsession import (DEFAULT_ENDPOINT, ServiceError, User, default_users_file, read_users, stop_on_signals,
+                               write_default_users)
 
 
 @dataclass
@@ -90,9 +90,7 @@ def main(cfg: RouterConfig, *, print_config: bool = False, ready=None, stop: thr
     if print_config:
         print(json.dumps(conf, indent=2))
         return 0
-    stop = stop or threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals(stop)
     try:
         session = zenoh.open(to_zenoh_config(conf))
     except zenoh.ZError as err:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import signal
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,3 +107,11 @@ def open_session(connect: list[str] | None = None, creds: Credentials | None = N
         hint = "" if creds else " (no credentials: set SLOSH_ZENOH_USER/PASSWORD or run the router on this host)"
         raise ServiceError(f"cannot connect to a Zenoh router at {where}{hint}: start one with `slosh router`, "
                            f"or check the credentials ({err})") from None
+
+
+def stop_on_signals(stop: threading.Event | None = None) -> threading.Event:
+    """``stop`` (or a new event), set by SIGINT or SIGTERM: how every service is told to end."""
+    stop = stop or threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop

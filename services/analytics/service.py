@@ -19,7 +19,6 @@ run completes: the final statistics (with bootstrap intervals), ``impacts.csv``,
 from __future__ import annotations
 
 import queue
-import signal
 import sys
 import threading
 import time
@@ -38,7 +37,7 @@ from services.analytics.offline import write_outputs
 from services.analytics.store import Store
 from services.wire import models, proto
 from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, open_session, slosh_home
+from services.zsession import Credentials, open_session, slosh_home, stop_on_signals
 
 
 @dataclass
@@ -234,7 +233,5 @@ class Analytics:
 
 
 def main(cfg: AnalyticsConfig, stop: threading.Event | None = None) -> int:
-    stop = stop or threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals(stop)
     return Analytics(cfg).run(stop)
