@@ -103,6 +103,15 @@ def standing_wave_case(dims: int, quick: bool, log, scheme: dict) -> tuple[CaseR
 BUCHNER = {"resolutions": (40, 80, 160), "rms_at": 40, "rms_tol": 0.15, "arrival_tol": 0.1, "plateau_tol": 0.10,
            "peak_change_tol": 0.10}
 
+#: per dims, the coarsest H/dr (H the water depth) at which every criterion of the suite is
+#: stated: 2D the damping of the standing wave and the Buchner history at H/dr 40, 3D the
+#: damping at H/dr 16. Every full built-in case runs at or above it with the default scheme
+#: (tests/solver/test_builtin_cases.py); the -quick cases are plumbing and may be coarser.
+VALIDATED_H_OVER_DR = {
+    2: max(STANDING_WAVE[2]["damping_at"], BUCHNER["rms_at"]),
+    3: STANDING_WAVE[3]["damping_at"],
+}
+
 
 def buchner_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
     res = BUCHNER["resolutions"][:1] if quick else BUCHNER["resolutions"]

@@ -8,11 +8,13 @@ from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, WALL_MODELS
 from tests.solver.helpers import run_steps
 
 
-@pytest.mark.parametrize("name,t_end", [("hydrostatic-2d", 2.0), ("hydrostatic-3d", 1.0)])
-def test_hydrostatic_pressure_after_settling(name, t_end):
+#: the settling runs at H/dr 25 (2D) and 10 (3D), coarser than the cases' validated 40 and 16
+#: (those cost 5x and 20x here): a still tank is the one case whose error falls with dr
+@pytest.mark.parametrize("name,t_end,hdr", [("hydrostatic-2d", 2.0, 25), ("hydrostatic-3d", 1.0, 10)])
+def test_hydrostatic_pressure_after_settling(name, t_end, hdr):
     """Bottom probe within 2% of rho g H (averaged over the last 10% of the run), max speed
     below 1% of sqrt(g H) (the scale of any spurious current), no particle lost."""
-    case = load_case(name, [f"time.t_end={t_end}"])
+    case = load_case(name, [f"time.t_end={t_end}", f"resolution.H_over_dr={hdr}"])
     samples = []
     sim = run_steps(case, every=lambda s: samples.append(s.probe_pressures()[0]) if s.t > 0.9 * t_end else None)
     f, H = case.fluid, case.water.H
@@ -25,7 +27,7 @@ def test_hydrostatic_pressure_after_settling(name, t_end):
 
 def test_side_probe_reads_hydrostatic_pressure():
     """A side-wall probe 0.25 m under the surface reads rho g (H - z) within 3% after 1 s."""
-    case = load_case("hydrostatic-2d", ["time.t_end=1.0"])
+    case = load_case("hydrostatic-2d", ["time.t_end=1.0", "resolution.H_over_dr=25"])
     sim = run_steps(case)
     p = sim.probe_pressures()[1]
     assert p == pytest.approx(case.fluid.rho0 * case.fluid.g * 0.25, rel=0.03)

@@ -57,10 +57,15 @@ def test_2d_section_keeps_the_probes_on_it():
     assert names == [f"LC P{k}" for k in range(6, 11)] + ["SW P4", "SW P5", "SW P6", "T P3", "UC P2"]
 
 
+#: the paper's h/dr (sec. 4.4); the presets run the 3D default, Table 2's dt follows from these
+PAPER_H_OVER_DR = {"lng-sw": 1.05, "lng-iw": 1.05, "lng-dw": 1.1}
+
+
 @pytest.mark.parametrize("name", sorted(PAPER_TABLE2))
 def test_presets_near_the_papers_table_2(name):
-    """Particle counts within 5% and dt within 0.5% of Table 2 (ship scale)."""
-    e = estimate(load_case(name))
+    """Particle counts within 5% and, at the paper's h/dr, dt within 0.5% of Table 2 (ship scale)."""
+    assert estimate(load_case(name))["particles"] == pytest.approx(PAPER_TABLE2[name][0], rel=0.05)
+    e = estimate(load_case(name, [f"resolution.h_over_dr={PAPER_H_OVER_DR[name]}"]))
     n, dt_ms, iters, _ = PAPER_TABLE2[name]
     assert e["particles"] == pytest.approx(n, rel=0.05)
     assert e["dt_ship_ms"] == pytest.approx(dt_ms, rel=0.005)

@@ -14,7 +14,9 @@ import pytest
 from tests.conftest import slosh
 
 CASE = "sloshing-2d"
-T_END = 0.45  # 667 steps
+#: plumbing, not physics: the case at H/dr 20 (its own 40 would cost 10x)
+RUN = [CASE, "--set", "resolution.H_over_dr=20"]
+T_END = 0.45  # 500 steps
 
 
 def probes(path):
@@ -25,7 +27,7 @@ def probes(path):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref")
-    r = slosh("run", CASE, "--out", str(out), "--quiet", "--set", f"time.t_end={T_END}")
+    r = slosh("run", *RUN, "--out", str(out), "--quiet", "--set", f"time.t_end={T_END}")
     assert r.returncode == 0, r.stderr
     return probes(out)
 
@@ -37,7 +39,7 @@ def assert_identical(a, b):
 
 def test_extend_a_completed_run_bit_for_bit(tmp_path, reference):
     """Run to t = 0.25 s, then `slosh resume --set time.t_end=0.45`: probes.h5 equals the uninterrupted run's."""
-    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
+    r = slosh("run", *RUN, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
     assert r.returncode == 0, r.stderr
     r = slosh("resume", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}")
     assert r.returncode == 0, r.stderr
@@ -49,7 +51,7 @@ def test_extend_a_completed_run_bit_for_bit(tmp_path, reference):
 
 def _start(tmp_path, *extra):
     exe = os.path.join(os.path.dirname(sys.executable), "slosh")
-    return subprocess.Popen([exe, "run", CASE, "--out", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}",
+    return subprocess.Popen([exe, "run", *RUN, "--out", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}",
                              "--set", "output.checkpoint_every=100", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -88,7 +90,7 @@ def test_pause_by_signal_then_resume_is_identical(tmp_path, reference):
 
 
 def test_corrupt_newest_checkpoint_falls_back(tmp_path, reference):
-    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
+    r = slosh("run", *RUN, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100")
     assert r.returncode == 0
     newest = sorted((tmp_path / "checkpoints").glob("ckpt_*.h5"))[-1]
     data = newest.read_bytes()
@@ -100,7 +102,7 @@ def test_corrupt_newest_checkpoint_falls_back(tmp_path, reference):
 
 
 def test_resume_refuses_physics_changes(tmp_path):
-    r = slosh("run", CASE, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.01")
+    r = slosh("run", *RUN, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.01")
     assert r.returncode == 0
     r = slosh("resume", str(tmp_path), "--set", "fluid.c0=30")
     assert r.returncode == 2 and "only change time.t_end and output" in r.stderr

@@ -19,8 +19,9 @@ RUN_KEYS = {"case", "case_hash", "code_version", "dims", "particles", "steps", "
             "threads", "ranks", "cpu_efficiency_us", "volume_drift", "max_mach", "max_drho", "state", "reason"}
 
 
-#: the full-resolution LNG presets (360k-490k particles) are checked by --dry-run, not run here
-SMALL = [n for n in builtin_names() if n not in ("lng-one-row", "lng-sw", "lng-iw", "lng-dw")]
+#: the full-resolution LNG presets (360k-490k particles; the 2D section at H/dr 160, 92k) are
+#: checked by --dry-run, not run here
+SMALL = [n for n in builtin_names() if n not in ("lng-one-row", "lng-sw", "lng-iw", "lng-dw", "lng-sw-2d-h160")]
 
 
 @pytest.mark.parametrize("name", SMALL)

@@ -1,0 +1,44 @@
+"""Every built-in case runs the validated scheme; the full ones at a validated resolution (issue 13).
+
+The scheme fields (kernel, h/dr, Riemann solver, limiter, wall) are left to the per-dims
+defaults of ``solver.names.SCHEME_DEFAULTS`` and the ``Resolution`` model, so a change of the
+validated scheme reaches every case; a full case (not ``-quick``) runs at or above the H/dr at
+which the validation suite states its criteria (``solver.validation.VALIDATED_H_OVER_DR``).
+"""
+
+import pytest
+
+from solver.case import Resolution
+from solver.library import builtin_names, load_case, read_case_data
+from solver.names import SCHEME_DEFAULTS
+from solver.validation import VALIDATED_H_OVER_DR
+
+SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall")
+
+
+def _h_over_dr(case) -> float:
+    if case.resolution.H_over_dr is not None:
+        return case.resolution.H_over_dr
+    return case.water.H / case.dr
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_builtin_case_runs_the_default_scheme(name):
+    data, _ = read_case_data(name)  # the whole `extends` chain, merged
+    pinned = sorted(set(SCHEME_FIELDS) & set(data.get("resolution", {})))
+    assert not pinned, f"{name} pins {pinned}: built-in cases take the validated per-dims scheme"
+    case = load_case(name)
+    defaults = {**{f: Resolution.model_fields[f].default for f in SCHEME_FIELDS}, **SCHEME_DEFAULTS[case.dims]}
+    assert {f: getattr(case.resolution, f) for f in SCHEME_FIELDS} == defaults
+
+
+@pytest.mark.parametrize("name", [n for n in builtin_names() if not n.endswith("-quick")])
+def test_full_builtin_case_is_at_a_validated_resolution(name):
+    case = load_case(name)
+    assert _h_over_dr(case) >= VALIDATED_H_OVER_DR[case.dims], (
+        f"{name}: H/dr {_h_over_dr(case):g} is below the {case.dims}D validated {VALIDATED_H_OVER_DR[case.dims]}")
+
+
+def test_quick_cases_say_they_are_plumbing():
+    for name in (n for n in builtin_names() if n.endswith("-quick")):
+        assert "plumbing" in load_case(name).description, name
