@@ -52,23 +52,34 @@ def initial_particles(case: Case, tank: TankGeometry) -> Particles:
     surface = surface[inside]
     vol = np.full(len(pts), dr**d)
     if not isinstance(w, ColumnWater) and w.mode1_amplitude != 0.0:
-        # first sloshing mode: stretch each column to the surface H + A cos(pi y'/B)
-        y0, y1 = tank.polygon[:, 0].min(), tank.polygon[:, 0].max()
-        eta = w.mode1_amplitude * np.cos(math.pi * (pts[:, 1] - y0) / (y1 - y0))
-        stretch = (w.H + eta) / w.H
-        pts[:, 2] = tank.zmin + (pts[:, 2] - tank.zmin) * stretch
-        vol *= stretch
-        surface = tank.zmin + w.H + eta
+        surface = stretch_to_mode1(case, tank, pts, vol)
     if len(pts) == 0:
         raise ValueError("resolution: no fluid particle fits in the water region at this dr")
-    f = case.fluid
-    p = f.rho0 * f.g * (surface - pts[:, 2])
-    rho = f.rho0 + p / f.c0**2
     n = len(pts)
     return Particles(
         pos=np.ascontiguousarray(pts),
         vel=np.zeros((n, 3)),
         vol=vol,
-        mass=rho * vol,
+        mass=hydrostatic_mass(case, pts, vol, surface),
         gid=np.arange(n, dtype=np.int64),
     )
+
+
+def stretch_to_mode1(case: Case, tank: TankGeometry, pts: np.ndarray, vol: np.ndarray) -> np.ndarray:
+    """First sloshing mode: stretches each column (in place, positions and volumes) to the
+    surface H + A cos(pi y'/B) of ``water.mode1_amplitude``; returns that surface height [m]."""
+    w = case.water
+    y0, y1 = tank.polygon[:, 0].min(), tank.polygon[:, 0].max()
+    eta = w.mode1_amplitude * np.cos(math.pi * (pts[:, 1] - y0) / (y1 - y0))
+    stretch = (w.H + eta) / w.H
+    pts[:, 2] = tank.zmin + (pts[:, 2] - tank.zmin) * stretch
+    vol *= stretch
+    return tank.zmin + w.H + eta
+
+
+def hydrostatic_mass(case: Case, pts: np.ndarray, vol: np.ndarray, surface: np.ndarray) -> np.ndarray:
+    """m = rho V with rho from the EOS of the hydrostatic pressure under ``surface`` [kg or kg/m]."""
+    f = case.fluid
+    p = f.rho0 * f.g * (surface - pts[:, 2])
+    rho = f.rho0 + p / f.c0**2
+    return rho * vol

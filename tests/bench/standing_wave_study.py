@@ -23,7 +23,7 @@ import numpy as np
 from solver.case import build_case
 from solver.library import parse_override
 from solver.simulation import Simulation
-from solver.initial import Particles, initial_particles
+from solver.initial import Particles, hydrostatic_mass, initial_particles, stretch_to_mode1
 from solver.validation import standing_wave as sw
 
 
@@ -47,16 +47,11 @@ def _jittered(p: Particles, case, tank: dict, jitter: float) -> Particles:
 
 
 def _stretched(p: Particles, case, tank: dict) -> Particles:
-    """The mode-1 surface on any particle set, as solver.initial does on the lattice: each column
-    stretched to H + A cos(pi y / B), at rest, masses for the hydrostatic density there."""
-    H, f = tank["H"], case.fluid
-    eta = case.water.mode1_amplitude * np.cos(math.pi * p.pos[:, 1] / tank["breadth"])
-    stretch = (H + eta) / H
-    pos = p.pos.copy()
-    pos[:, 2] *= stretch
-    vol = p.vol * stretch
-    rho = f.rho0 + f.rho0 * f.g * (H + eta - pos[:, 2]) / f.c0**2
-    return Particles(pos=pos, vel=np.zeros_like(p.vel), vol=vol, mass=rho * vol, gid=p.gid.copy())
+    """The mode-1 surface on any particle set, as solver.initial does on the lattice, at rest."""
+    pos, vol = p.pos.copy(), p.vol.copy()
+    surface = stretch_to_mode1(case, case.tank_geometry(), pos, vol)
+    return Particles(pos=pos, vel=np.zeros_like(p.vel), vol=vol, mass=hydrostatic_mass(case, pos, vol, surface),
+                     gid=p.gid.copy())
 
 
 def main() -> None:

@@ -16,12 +16,6 @@ from solver.validation import VALIDATED_H_OVER_DR
 SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall")
 
 
-def _h_over_dr(case) -> float:
-    if case.resolution.H_over_dr is not None:
-        return case.resolution.H_over_dr
-    return case.water.H / case.dr
-
-
 @pytest.mark.parametrize("name", builtin_names())
 def test_builtin_case_runs_the_default_scheme(name):
     data, _ = read_case_data(name)  # the whole `extends` chain, merged
@@ -35,8 +29,9 @@ def test_builtin_case_runs_the_default_scheme(name):
 @pytest.mark.parametrize("name", [n for n in builtin_names() if not n.endswith("-quick")])
 def test_full_builtin_case_is_at_a_validated_resolution(name):
     case = load_case(name)
-    assert _h_over_dr(case) >= VALIDATED_H_OVER_DR[case.dims], (
-        f"{name}: H/dr {_h_over_dr(case):g} is below the {case.dims}D validated {VALIDATED_H_OVER_DR[case.dims]}")
+    h_over_dr = case.water_depth / case.dr
+    assert h_over_dr >= VALIDATED_H_OVER_DR[case.dims], (
+        f"{name}: H/dr {h_over_dr:g} is below the {case.dims}D validated {VALIDATED_H_OVER_DR[case.dims]}")
 
 
 def test_quick_cases_say_they_are_plumbing():

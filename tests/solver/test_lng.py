@@ -63,8 +63,8 @@ PAPER_H_OVER_DR = {"lng-sw": 1.05, "lng-iw": 1.05, "lng-dw": 1.1}
 
 @pytest.mark.parametrize("name", sorted(PAPER_TABLE2))
 def test_presets_near_the_papers_table_2(name):
-    """Particle counts within 5% and, at the paper's h/dr, dt within 0.5% of Table 2 (ship scale)."""
-    assert estimate(load_case(name))["particles"] == pytest.approx(PAPER_TABLE2[name][0], rel=0.05)
+    """Particle counts within 5% and, at the paper's h/dr (the count does not depend on it), dt within
+    0.5% of Table 2 (ship scale)."""
     e = estimate(load_case(name, [f"resolution.h_over_dr={PAPER_H_OVER_DR[name]}"]))
     n, dt_ms, iters, _ = PAPER_TABLE2[name]
     assert e["particles"] == pytest.approx(n, rel=0.05)
