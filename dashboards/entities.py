@@ -198,7 +198,9 @@ def log_stats(rec, meta: models.Meta, m: models.StatsMsg) -> None:
     rec.log("impacts/k_ave_3", rr.BarChart(np.array([r.k_ave_3 for r in m.rows])), static=True)
     table = "| probe | n | max | K-Ave 3 | M-Ave 3 |\n|---|---|---|---|---|\n" + "\n".join(
         f"| {r.probe} | {r.count} | {r.max:.1f} | {r.k_ave_3:.1f} | {r.m_ave_3:.1f} |" for r in m.rows if r.count)
-    rec.log("impacts/table", rr.TextDocument(f"Per-probe statistics, bar at ship scale{' (final)' if m.final else ''}:\n\n"
+    reading = "the wall's load" if meta.probe_reading == "wall-load" else "particle pressures (Shepard)"
+    rec.log("impacts/table", rr.TextDocument(f"Per-probe statistics, bar at ship scale{' (final)' if m.final else ''}; "
+                                              f"probes read {reading}:\n\n"
                                               + table, media_type=rr.MediaType.MARKDOWN), static=True)
 
 

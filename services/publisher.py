@@ -245,7 +245,7 @@ def meta_message(meta: RunMeta, job: str, opts: StreamOptions) -> models.Meta:
         probes=[models.ProbeInfo(name=n, position=tuple(p), normal=tuple(q), size=float(z))
                 for n, p, q, z in zip(meta.probe_names, meta.probe_positions.tolist(), meta.probe_normals.tolist(),
                                       meta.probe_sizes.tolist())],
-        limits=meta.limits, rho0=c["fluid"]["rho0"], g=c["fluid"]["g"], fill_height=fill,
+        limits=meta.limits, probe_reading=c["output"].get("probe_reading", "shepard"), rho0=c["fluid"]["rho0"], g=c["fluid"]["g"], fill_height=fill,
         out_dir=opts.out_dir, host=socket.gethostname(), started_ns=time.time_ns())
 
 

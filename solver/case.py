@@ -175,6 +175,10 @@ class ProbeLayout(_Model):
 class Output(_Model):
     dir: str = Field("out", description="output directory (relative to the working directory)")
     probe_every: int = Field(1, ge=1, description="probe sampling interval [steps]")
+    probe_reading: Literal["wall-load", "shepard"] = Field(
+        "wall-load", description="what a probe reads: 'wall-load', the normal load the wall model applies over "
+        "the sensor face (its fluid-wall pairs and wall repulsion, per unit area); 'shepard', the kernel average "
+        "of the particles' pressures extrapolated to the face with the body force (before 2026-12)")
     snapshot_every: float = Field(0.0, ge=0, description="particle snapshot interval, 0 = start and end only [s]")
     status_every: float = Field(1.0, gt=0, description="status/diagnostics interval [s of wall time]")
     report_scale: float = Field(1.0, ge=1.0, description="Froude lambda from simulated to reported (ship) scale [-]")
@@ -186,8 +190,9 @@ class Output(_Model):
 class Limits(_Model):
     max_drho: float = Field(0.3, gt=0, description="stop as diverged when max |drho/rho| passes this [-]")
     probe_wet_fraction: float = Field(
-        0.0, ge=0, lt=1, description="kernel-sum fraction (of a half support) under which a probe reads dry "
-        "(0 Pa); 0: wet whenever a fluid particle is within the kernel support 2h, as the wall force is [-]"
+        0.0, ge=0, lt=1, description="output.probe_reading 'shepard' only: kernel-sum fraction (of a half "
+        "support) under which a probe reads dry (0 Pa); 0: wet whenever a fluid particle is within the kernel "
+        "support 2h, as the wall force is [-]"
     )
     U_impact: float | None = Field(
         None, gt=0, description="impact velocity for the water-hammer limit rho c0 U (Table 3); "

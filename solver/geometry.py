@@ -233,3 +233,100 @@ def sensor_points(positions: np.ndarray, normals: np.ndarray, sizes: np.ndarray,
             pts.append(c + r * (math.cos(a) * t1 + math.sin(a) * t2)), owner.append(k), wts.append(0.125)
     return (np.array(pts, dtype=np.float64).reshape(-1, 3), np.array(owner, dtype=np.int64),
             np.array(wts, dtype=np.float64))
+
+
+@dataclass
+class LoadMap:
+    """How sensor points collect the wall's load (``physics.wall_load``).
+
+    Each sensor point lies on one wall plane; the boundary particles of that plane (all
+    layers) within one spacing of the point along the wall carry hat weights
+    prod (1 - |d.t|/dr) over the plane's lattice axes t, divided by dr^(d-1) times the sum
+    of the weights over the first layer (1 away from the plane's edges): a column's load
+    [N, per metre in 2D] becomes a pressure [Pa]. ``start``/``point``/``weight``: CSR by
+    boundary particle. ``plane_start``/``plane_points``: the sensor points of each tank plane
+    (CSR by plane). ``scale``: the same normalisation per point, for loads not carried by a
+    boundary particle (the wall repulsion of a particle, spread with the same hat).
+    ``calibrate`` then divides each point's weights by its reading in a uniform unit pressure.
+    """
+
+    start: np.ndarray
+    point: np.ndarray
+    weight: np.ndarray
+    plane_start: np.ndarray
+    plane_points: np.ndarray
+    t1: np.ndarray
+    t2: np.ndarray
+    scale: np.ndarray
+    plane: np.ndarray  # the tank plane of each point
+    unit: np.ndarray | None = None  # after ``calibrate``: each point's uncalibrated reading in a unit pressure
+
+    def calibrate(self, unit: np.ndarray) -> None:
+        """Divide every point's weights by ``unit``, its reading in a uniform unit pressure:
+        next to a corner the kernel support of the boundary particles is cut by the other wall
+        (the column at dr/2 from a right-angle corner carries 0.68 of the load of the others in
+        a uniform pressure, the next 0.93), which a transducer calibrated in still water does
+        not show."""
+        if np.any(unit <= 0.0):
+            raise ValueError("a sensor point carries no load in a uniform pressure")
+        self.weight /= unit[self.point]
+        self.scale /= unit
+        self.unit = unit
+
+
+def plane_lattice(anchor: np.ndarray, n: np.ndarray, t1: np.ndarray, t2: np.ndarray, reach: float, dr: float,
+                  tank: TankGeometry) -> np.ndarray:
+    """Fluid points on the lattice of a wall plane, as water settled against it lies: layers
+    dr/2, 3 dr/2, ... inside the plane, in line with the boundary particle ``anchor`` (a first
+    layer one) along the wall (``t2`` zero in 2D), within ``reach`` of the anchor's column,
+    and at least dr/2 inside every other wall."""
+    k = int(np.ceil(reach / dr)) + 1
+    layers = np.arange(1, k + 2) * dr
+    along = np.arange(-k, k + 1) * dr
+    across = along if np.any(t2) else np.zeros(1)
+    m, a, b = np.meshgrid(layers, along, across, indexing="ij")
+    pts = anchor + m.reshape(-1, 1) * n + a.reshape(-1, 1) * t1 + b.reshape(-1, 1) * t2
+    return pts[np.min(tank.signed(pts), axis=1) >= 0.5 * dr * (1.0 - 1e-6)]
+
+
+def load_map(points: np.ndarray, point_normals: np.ndarray, tank: TankGeometry, wall_pos: np.ndarray,
+             wall_nrm: np.ndarray, dr: float) -> LoadMap:
+    """The ``LoadMap`` of sensor points (Q, 3) with their probes' inward normals (Q, 3)."""
+    q_n, m = len(points), len(wall_pos)
+    planes = np.zeros(q_n, dtype=np.int64)
+    t1 = np.zeros((q_n, 3))
+    t2 = np.zeros((q_n, 3))
+    scale = np.zeros(q_n)
+    rows_w, rows_p, rows_h = [], [], []
+    for c in range(q_n):
+        dist = np.abs(tank.normals @ points[c] - tank.offsets)
+        on = dist <= dist.min() + 1e-9 * max(1.0, float(np.abs(tank.offsets).max()))
+        cand = np.nonzero(on)[0]
+        q = int(cand[np.argmax(tank.normals[cand] @ point_normals[c])])  # a corner point: the probe's own wall
+        planes[c] = q
+        n = tank.normals[q]
+        a, b = _plane_basis(n, tank.dims)
+        t1[c] = a
+        if b is not None:
+            t2[c] = b
+        sel = np.nonzero(np.abs(wall_nrm @ n - 1.0) < 1e-12)[0]
+        d = wall_pos[sel] - points[c]
+        hat = np.clip(1.0 - np.abs(d @ t1[c]) / dr, 0.0, None) * np.clip(1.0 - np.abs(d @ t2[c]) / dr, 0.0, None)
+        depth = tank.offsets[q] - wall_pos[sel] @ n
+        first = np.abs(depth - 0.5 * dr) < 0.25 * dr
+        norm = dr ** (tank.dims - 1) * hat[first].sum()
+        if norm <= 0.0:
+            raise ValueError(f"sensor point {points[c].tolist()} has no boundary particle behind it")
+        scale[c] = 1.0 / norm
+        keep = hat > 0.0
+        rows_w.append(sel[keep]), rows_p.append(np.full(int(keep.sum()), c)), rows_h.append(hat[keep] / norm)
+    w = np.concatenate(rows_w) if rows_w else np.zeros(0, dtype=np.int64)
+    p = np.concatenate(rows_p) if rows_p else np.zeros(0, dtype=np.int64)
+    h = np.concatenate(rows_h) if rows_h else np.zeros(0)
+    order = np.lexsort((p, w))
+    start = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(np.bincount(w, minlength=m), out=start[1:])
+    porder = np.argsort(planes, kind="stable")
+    pstart = np.zeros(len(tank.normals) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(planes, minlength=len(tank.normals)), out=pstart[1:])
+    return LoadMap(start, p[order].astype(np.int64), h[order], pstart, porder.astype(np.int64), t1, t2, scale, planes)

@@ -161,8 +161,18 @@ class DistributedSimulation(Simulation):
         # once per run (run.json): gathering the values costs nothing there
         return math.fsum(np.concatenate(self.comm.allgather(np.ascontiguousarray(a))))
 
+    def global_load(self, sums: np.ndarray) -> np.ndarray:
+        """Integer sums: the same total whatever the split of the particles over ranks."""
+        out = np.zeros_like(sums)
+        self.comm.Allreduce(sums, out, op=MPI.SUM)
+        return out
+
     def probe_pressures(self) -> np.ndarray:
-        """Each sensor point from the rank owning it, which has all its neighbours (own + ghost)."""
+        """"wall-load": each rank's own particles' share, summed exactly (``global_load``).
+        "shepard": each sensor point from the rank owning it, which has all its neighbours
+        (own + ghost)."""
+        if self.case.output.probe_reading == "wall-load":
+            return super().probe_pressures()
         n = self.n
         out = np.zeros(len(self.probe_points))
         if len(out):

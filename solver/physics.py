@@ -282,27 +282,11 @@ def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wst
         dv = 0.0
         for k in range(wstart[i], wstart[i + 1]):
             w = wlist[k]
-            dx, dy, dz, r2 = pair_vector(pos, i, wpos, w)
-            if r2 >= r2max:
+            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
+                                                               prm, fx, fy, fz, r2max, i, w)
+            if not ok:
                 continue
-            r = math.sqrt(r2)
-            ex, ey, ez = dx / r, dy / r, dz / r
             nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
-            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
-            ul = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
-            un = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
-            s = max(nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - woff[w], 0.0)
-            uw = wall_normal_velocity(prm.wall, un, s, gradu, i, nx, ny, nz)
-            ur = ul - 2.0 * uw * (nx * ex + ny * ey + nz * ez)
-            if prm.wall == 0:
-                pm = wall_pressure(p[i], rho[i], gradp, i, fx, fy, fz, nx, ny, nz, dx, dy, dz)
-            else:
-                pm = p[i] + 0.5 * rho[i] * (fx * dx + fy * dy + fz * dz)
-            pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
-            if prm.wall == 2:  # the impedance part scaled by min(K du, c0) / c0
-                du = ul - ur
-                pe = pm + (pe - pm) * min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) / prm.c0
-            pe = max(pe, 0.0)  # a wall pushes but never holds water in tension
             ax -= 2.0 * pe * gw * ex
             ay -= 2.0 * pe * gw * ey
             az -= 2.0 * pe * gw * ez
@@ -315,6 +299,123 @@ def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wst
         dudt[i, 1] += ay * inv_rho
         dudt[i, 2] += az * inv_rho
         dvdt[i] += 2.0 * vol[i] * dv
+
+
+@njit(cache=True, inline="always")
+def wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, fx, fy, fz, r2max, i, w):
+    """The fluid-wall pair (i, w) of ``wall_forces``: (inside, P_E clipped at zero, U_E, u_L,
+    u.n, u_w.n, e = unit vector from i to w, |grad W| V_w).
+
+    The wall pushes particle i with 2 P_E |grad W| V_w V_i along -e; ``wall_load`` sums the
+    reaction onto the wall with the same pairs.
+    """
+    dx, dy, dz, r2 = pair_vector(pos, i, wpos, w)
+    if r2 >= r2max:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r = math.sqrt(r2)
+    ex, ey, ez = dx / r, dy / r, dz / r
+    nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
+    gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
+    ul = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
+    un = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
+    s = max(nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - woff[w], 0.0)
+    uw = wall_normal_velocity(prm.wall, un, s, gradu, i, nx, ny, nz)
+    ur = ul - 2.0 * uw * (nx * ex + ny * ey + nz * ez)
+    if prm.wall == 0:
+        pm = wall_pressure(p[i], rho[i], gradp, i, fx, fy, fz, nx, ny, nz, dx, dy, dz)
+    else:
+        pm = p[i] + 0.5 * rho[i] * (fx * dx + fy * dy + fz * dz)
+    pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
+    if prm.wall == 2:  # the impedance part scaled by min(K du, c0) / c0
+        du = ul - ur
+        pe = pm + (pe - pm) * min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) / prm.c0
+    pe = max(pe, 0.0)  # a wall pushes but never holds water in tension
+    return True, pe, ue, ul, un, uw, ex, ey, ez, gw
+
+
+@njit(cache=True)
+def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wlist, prm, frame,
+              map_start, map_point, map_weight, plane_normals, plane_offsets, plane_start, plane_points, points,
+              t1, t2, scale, dr, reach, strength, quantum, out):
+    """Normal load of the wall on each sensor point, from the wall model's own forces [in ``quantum``].
+
+    What the wall applies: the reaction of every fluid-wall pair of ``wall_forces``,
+    2 P_E |grad W| V_w V_i (-e.n_w), onto the boundary particles behind a sensor point, and
+    of ``wall_repulsion`` (mass x acceleration) of the particles within ``reach`` of its
+    plane, each spread along the wall with the hat weights of the boundary lattice (the
+    CSR map boundary particle -> (sensor point, weight), built by the caller; the weights of
+    a point's columns sum to one). Sums are integer multiples of ``quantum`` (each
+    contribution rounded to it), so that the result does not depend on the order of the
+    particles, nor on how they are split over ranks: ranks add their own particles' ``out``.
+    Loops over the first ``wstart.shape[0] - 1`` particles (a rank's own).
+    """
+    r2max = 4.0 * prm.h * prm.h
+    inv_q = 1.0 / quantum
+    big = 4.0e18
+    for i in range(wstart.shape[0] - 1):
+        a0, a1 = wstart[i], wstart[i + 1]
+        if a0 == a1:
+            continue
+        fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
+        for k in range(a0, a1):
+            w = wlist[k]
+            b0, b1 = map_start[w], map_start[w + 1]
+            if b0 == b1:
+                continue
+            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
+                                                               prm, fx, fy, fz, r2max, i, w)
+            if not ok or pe == 0.0:
+                continue
+            load = -2.0 * pe * gw * vol[i] * (ex * wnrm[w, 0] + ey * wnrm[w, 1] + ez * wnrm[w, 2])
+            for m in range(b0, b1):
+                out[map_point[m]] += _quantize(map_weight[m] * load * inv_q, big)
+        for q in range(plane_normals.shape[0]):
+            nx, ny, nz = plane_normals[q, 0], plane_normals[q, 1], plane_normals[q, 2]
+            s = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - plane_offsets[q]
+            if s >= reach:
+                continue
+            x = 1.0 - max(s, 0.0) / reach
+            f = mass[i] * strength * x * x
+            for m in range(plane_start[q], plane_start[q + 1]):
+                c = plane_points[m]
+                wgt = _hat(pos[i, 0] - points[c, 0], pos[i, 1] - points[c, 1], pos[i, 2] - points[c, 2], t1, t2, c, dr)
+                if wgt > 0.0:
+                    out[c] += _quantize(wgt * scale[c] * f * inv_q, big)
+
+
+@njit(cache=True)
+def uniform_wall_load(wpos, wnrm, wvol, sel, pts, vol, prm, out):
+    """Normal load of each boundary particle ``sel[k]`` from fluid points ``pts`` (volume ``vol``)
+    at a uniform unit pressure at rest: sum 2 |grad W| V_w V (-e.n_w) (``wall_load`` with P_E = 1)."""
+    r2max = 4.0 * prm.h * prm.h
+    for k in range(sel.shape[0]):
+        w = sel[k]
+        acc = 0.0
+        for i in range(pts.shape[0]):
+            dx, dy, dz, r2 = pair_vector(pts, i, wpos, w)
+            if r2 >= r2max:
+                continue
+            r = math.sqrt(r2)
+            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
+            acc -= 2.0 * gw * vol * (dx * wnrm[w, 0] + dy * wnrm[w, 1] + dz * wnrm[w, 2]) / r
+        out[k] = acc
+
+
+@njit(cache=True, inline="always")
+def _hat(dx, dy, dz, t1, t2, c, dr):
+    """Hat weight of the boundary lattice along a wall: prod over the wall's axes of (1 - |d.t|/dr)+."""
+    a = abs(dx * t1[c, 0] + dy * t1[c, 1] + dz * t1[c, 2]) / dr
+    b = abs(dx * t2[c, 0] + dy * t2[c, 1] + dz * t2[c, 2]) / dr
+    if a >= 1.0 or b >= 1.0:
+        return 0.0
+    return (1.0 - a) * (1.0 - b)
+
+
+@njit(cache=True, inline="always")
+def _quantize(x, big):
+    if not (abs(x) < big):  # non-finite or absurd: the divergence check stops the run
+        return 0
+    return int(math.floor(x + 0.5))
 
 
 @njit(cache=True, parallel=True)

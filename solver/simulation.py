@@ -15,7 +15,7 @@ import numpy as np
 from solver import physics
 from solver.case import Case
 from solver.diagnostics import reduce_state
-from solver.geometry import sensor_points, wall_particles
+from solver.geometry import load_map, plane_lattice, sensor_points, wall_particles
 from solver.initial import Particles, initial_particles
 from solver.integrator import RK4_NEXT, RK4_WEIGHTS, rk_stage
 from solver.kernels import kernel_norm
@@ -102,6 +102,13 @@ class Simulation:
         self.probe_size = np.array([pr.size for pr in case.probes], dtype=np.float64)
         self.probe_points, self.probe_owner, self.probe_weight = sensor_points(
             self.probe_pos, self.probe_nrm, self.probe_size, case.dims)
+        #: wall_repulsion's reach and strength (dr/2, c0^2/dr: see its docstring)
+        self.repulsion = (0.5 * case.dr, case.fluid.c0**2 / case.dr)
+        self.load_map = load_map(self.probe_points, self.probe_nrm[self.probe_owner], self.tank, self.wall_pos,
+                                 self.wall_nrm, case.dr)
+        self._calibrate_probes()
+        #: wall-load sums are integers of this many Pa (exact, order-free sums; 1e-6 Pa at c0 = 30 m/s)
+        self.load_quantum = case.fluid.rho0 * case.fluid.c0**2 * 2.0**-40
         self._alloc()
         self.rebuild(ref)
 
@@ -193,8 +200,7 @@ class Simulation:
                             self.wall_vol,
                             self.fw_start, self.fw_list, prm, frame, self.dudt, self.dvdt)
         t0 = tm.add("fluid_wall", t0)
-        physics.wall_repulsion(pos, self.tank.normals, self.tank.offsets, 0.5 * self.case.dr,
-                               prm.c0**2 / self.case.dr, self.dudt)
+        physics.wall_repulsion(pos, self.tank.normals, self.tank.offsets, *self.repulsion, self.dudt)
         physics.body_forces(pos, vel, frame, prm.dims, self.dudt)
         tm.add("body", t0)
 
@@ -242,7 +248,18 @@ class Simulation:
         return self.pres[:n]
 
     def probe_pressures(self) -> np.ndarray:
-        """Pressure at each probe, averaged over its sensor face [Pa]; 0 where the probe is dry."""
+        """Pressure at each probe, averaged over its sensor face [Pa]; 0 where the probe is dry.
+
+        ``output.probe_reading`` "wall-load" (default): the normal load the wall model applies,
+        per unit area (``wall_load``), what a transducer in the wall measures; it is zero
+        exactly when no fluid pair presses on the wall there. "shepard": the particles'
+        pressures averaged near the face.
+        """
+        if self.case.output.probe_reading == "wall-load":
+            t0 = time.perf_counter()
+            out = self.sensor_average(self.global_load(self.wall_load_sums()) * self.load_quantum)
+            self.times.add("probes", t0)
+            return out
         t0 = time.perf_counter()
         at = np.zeros(len(self.probe_points))
         if len(at):
@@ -252,6 +269,43 @@ class Simulation:
                                      self.frame(self.t), self.case.limits.probe_wet_fraction, at)
         self.times.add("probes", t0)
         return self.sensor_average(at)
+
+    def wall_load_sums(self) -> np.ndarray:
+        """``physics.wall_load`` over the own particles at the current state, in ``load_quantum``
+        (int64 per sensor point). The ``riemann-muscl`` wall's reconstruction takes the
+        gradients of the step's last stage."""
+        out = np.zeros(len(self.probe_points), dtype=np.int64)
+        if len(out):
+            self.pressures()
+            m, n = self.load_map, self.n
+            physics.wall_load(self.p.pos, self.p.vel, self.p.vol, self.p.mass, self.rho[:n], self.pres[:n], self.gradp,
+                              self.gradu, self.wall_pos, self.wall_nrm, self.wall_off, self.wall_vol, self.fw_start,
+                              self.fw_list, self.prm, self.frame(self.t), m.start, m.point, m.weight, self.tank.normals,
+                              self.tank.offsets, m.plane_start, m.plane_points, self.probe_points, m.t1, m.t2, m.scale,
+                              self.case.dr, *self.repulsion, self.load_quantum, out)
+        return out
+
+    def _calibrate_probes(self) -> None:
+        """Every sensor point reads 1 in a uniform unit pressure over water settled against
+        its wall (``geometry.plane_lattice``)."""
+        m, case = self.load_map, self.case
+        rows = np.repeat(np.arange(len(m.start) - 1), np.diff(m.start))
+        unit = np.zeros(len(self.probe_points))
+        for c in range(len(unit)):
+            mine = np.nonzero(m.point == c)[0]
+            w = rows[mine]
+            n = self.tank.normals[m.plane[c]]
+            depth = self.tank.offsets[m.plane[c]] - self.wall_pos[w] @ n
+            anchor = self.wall_pos[w[np.argmin(np.abs(depth - 0.5 * case.dr))]]
+            pts = plane_lattice(anchor, n, m.t1[c], m.t2[c], 2.0 * case.h + 2.0 * case.dr, case.dr, self.tank)
+            loads = np.zeros(len(w))
+            physics.uniform_wall_load(self.wall_pos, self.wall_nrm, self.wall_vol, w, pts, case.dr**case.dims, self.prm, loads)
+            unit[c] = float(np.sum(m.weight[mine] * loads))
+        m.calibrate(unit)
+
+    def global_load(self, sums: np.ndarray) -> np.ndarray:
+        """The wall-load sums of all ranks (one rank: its own)."""
+        return sums
 
     def sensor_average(self, at: np.ndarray) -> np.ndarray:
         """Probe values from the values at the sensor-face points (a dry point counts 0) [Pa]."""

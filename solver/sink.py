@@ -159,6 +159,8 @@ class HDF5Sink:
             "probe_positions": meta.probe_positions,
             "probe_normals": meta.probe_normals,
             "probe_sizes": meta.probe_sizes,
+            # what the pressures are (case output.probe_reading; files written before it: "shepard")
+            "probe_reading": case["output"].get("probe_reading", "shepard"),
             "rho0": case["fluid"]["rho0"],
             "g": case["fluid"]["g"],
             "c0": case["fluid"]["c0"],

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import zenoh
 
 #: major.minor of the wire contract (envelope + schemas)
-WIRE_VERSION = (1, 1)  # 1.1: ProbeInfo.size (sensor face); readers of 1.0 data take size 0
+WIRE_VERSION = (1, 2)  # 1.1: ProbeInfo.size (sensor face); readers of 1.0 data take size 0
+# 1.2: Meta.probe_reading (what a probe value is: the wall's load, or before 1.2 "shepard")
 ROOT = "slosh"
 JOB_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 

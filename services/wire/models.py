@@ -60,6 +60,10 @@ class Meta(_Msg):
     tank: TankInfo
     probes: list[ProbeInfo]
     limits: dict[str, float]  # p_reliable, p_hammer, p_cap [Pa]
+    #: what the probe pressures are (the case's output.probe_reading): "wall-load", the normal load
+    #: the wall model applies per unit area; "shepard", the particles' pressures averaged at the face
+    #: (every run before wire 1.2)
+    probe_reading: Literal["wall-load", "shepard"] = "shepard"
     rho0: float  # [kg/m^3]
     g: float  # [m/s^2]
     fill_height: float  # [m]

@@ -120,8 +120,9 @@ def buchner_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
     plateau_exp = db.window_mean(exp[:, 0], exp[:, 1], db.PLATEAU)
     out = CaseResult("buchner-p1", "dam break (column 1.2 x 0.6 m, tank 3.22 m), pressure on the downstream wall "
                      "over a 9 mm sensor: P1 at z = 0.2 H = 0.12 m (where 2D simulations read Buchner's P1) against "
-                     "Buchner (2002) and delta-SPH (Marrone et al. 2011); at the sensor's own height, 0.16 m, against "
-                     "De Courcy et al. (2024) at H/dx 400 (reported, no criterion); see solver/validation/dam_break.py")
+                     "Buchner (2002) and delta-SPH (Marrone et al. 2011); at De Courcy et al. (2024)'s sensors, 6, 30, 60 "
+                     "and 160 mm (the last at P1's own height), against their delta-SPH at H/dx 400 (reported, no "
+                     "criterion); probes read the wall's load; see solver/validation/dam_break.py")
     series = {}
     for hdr in res:
         case = db.buchner_case(hdr, scheme=scheme)
@@ -132,14 +133,15 @@ def buchner_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
         run = {"H_over_dr": hdr, "scheme": _scheme(case), "particles": r.particles, "steps": len(t),
                "arrival_t_star": db.arrival(t, p), "first_peak": db.window_max(t, p, db.FIRST_PEAK),
                "plateau": db.window_mean(t, p, db.PLATEAU), "dry_while_wet": r.dry_while_wet,
-               "rms_at_0.16_vs_de_courcy": db.rms_relative(t, r.p_sensor, dc[:, 0], dc[:, 1], db.HISTORY),
+               **{f"rms_vs_de_courcy_{1000 * z:g}mm": db.rms_relative(t, r.p_dc[:, j], dc[k][:, 0], dc[k][:, 1], db.HISTORY)
+                  for j, (k, z) in enumerate(db.DE_COURCY.items())},
                "cpu_s": r.cpu_s, "cpu_s_per_simulated_s": r.cpu_s / sim_time,
                "pair_evaluations_per_simulated_s": r.pair_evals / sim_time}
         col = {40: 2, 80: 3}.get(hdr)
         if col is not None:
             run["rms_vs_delta_sph"] = db.rms_relative(t, p, dsph[:, 0], dsph[:, col], db.HISTORY)
         out.runs.append(run)
-        series[hdr] = (t, p, r.p_sensor)
+        series[hdr] = (t, p, r.p_dc)
         out.checks.append(Check(f"arrival t* at H/dr {hdr}", run["arrival_t_star"], t_arr,
                                 f"|t* - t*_exp| <= {BUCHNER['arrival_tol']:g} (P* > {db.ARRIVAL_LEVEL:g})",
                                 abs(run["arrival_t_star"] - t_arr) <= BUCHNER["arrival_tol"]))

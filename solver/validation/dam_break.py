@@ -10,7 +10,11 @@ P* = p / (rho g H) against t* = t sqrt(g / H), at two points of the downstream w
   0.2 H. At 0.16 m two independent converged simulations read what slosh reads, half of
   the experiment over t* 2.6-3.4: De Courcy et al. (2024) at H/dx 400 and TrixiParticles'
   WCSPH at H/dx 40-320, so the record is not comparable at 0.16 m in 2D.
-- ``P1-0.16`` at the sensor's own height, compared with De Courcy et al. (2024) sensor P4.
+- De Courcy et al. (2024)'s four sensors at 6, 30, 60 and 160 mm (8.4 mm faces, the last at
+  P1's own height), against their converged delta-SPH at H/dx 400 (reported, no criterion).
+
+Probes read the wall's load (``output.probe_reading = "wall-load"``), what a transducer in
+the wall measures.
 
 Data in ``data/``, sources in their first lines. Also the Martin & Moyce (1952) surge front,
 Z = x/a against T = t sqrt(2 g / a), on the built-in ``dam-break-2d`` case.
@@ -33,8 +37,11 @@ from solver.validation.stepping import run_measured
 DATA = Path(__file__).parent / "data"
 H = 0.6
 P1 = (3.22, 0.2 * H)  # where 2D simulations read Buchner's P1 (see the module docstring)
-P1_SENSOR = (3.22, 0.16)  # the sensor's own height
 SENSOR = 0.009  # sensor diameter [m]
+#: De Courcy et al. (2024)'s sensors on the downstream wall: name -> centre height [m] (P4 at
+#: Buchner's P1 height), with their 8.4 mm face
+DE_COURCY = {"P1": 0.006, "P2": 0.030, "P3": 0.060, "P4": 0.160}
+DE_COURCY_SENSOR = 0.0084
 #: t* windows of the issue's criteria
 HISTORY = (2.6, 5.5)
 FIRST_PEAK = (2.3, 3.2)
@@ -53,8 +60,9 @@ def buchner_case(H_over_dr: float, t_star_end: float = 6.0, scheme: dict | None 
         "resolution": {"H_over_dr": H_over_dr, **(scheme or {})},
         "time": {"t_end": t_star_end / math.sqrt(9.81 / H)},
         # the experiment's 9 mm sensor (Buchner 2002), averaged over
-        "probes": [{"name": "P1", "position": list(P1), "normal": [-1.0, 0.0], "size": SENSOR},
-                   {"name": "P1-0.16", "position": list(P1_SENSOR), "normal": [-1.0, 0.0], "size": SENSOR}],
+        "probes": [{"name": "P1", "position": list(P1), "normal": [-1.0, 0.0], "size": SENSOR}]
+        + [{"name": f"DC-{k}", "position": [3.22, z], "normal": [-1.0, 0.0], "size": DE_COURCY_SENSOR}
+           for k, z in DE_COURCY.items()],
     })
 
 
@@ -62,7 +70,7 @@ def buchner_case(H_over_dr: float, t_star_end: float = 6.0, scheme: dict | None 
 class Impact:
     t_star: np.ndarray
     p_star: np.ndarray  # at P1 (0.2 H)
-    p_sensor: np.ndarray  # at the sensor's height, 0.16 m
+    p_dc: np.ndarray  # (n, 4) at De Courcy's sensors P1-P4 (6, 30, 60, 160 mm)
     dry_while_wet: int  # samples that read 0 while a particle within h of the sensor presses on the wall
     cpu_s: float
     particles: int
@@ -84,7 +92,7 @@ def run_impact(case: Case) -> Impact:
 
     cpu, pairs = run_measured(sim, record)
     ps = np.array(ps)
-    return Impact(np.array(ts), ps[:, 0], ps[:, 1], int(sum(dry)), cpu, sim.n, pairs)
+    return Impact(np.array(ts), ps[:, 0], ps[:, 1:], int(sum(dry)), cpu, sim.n, pairs)
 
 
 def _pressed_within_h(sim: Simulation, probe: np.ndarray) -> bool:
@@ -98,12 +106,12 @@ def _pressed_within_h(sim: Simulation, probe: np.ndarray) -> bool:
     return bool(np.any(pres + rho * sim.frame(sim.t)[2] * d[near, 2] > 0.0))
 
 
-def reference() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(experiment rows t*, P*), (delta-SPH rows t*, exp, H/dx 40, 80, 320) and (De Courcy
-    et al. 2024 at 0.16 m, rows t*, P*)."""
+def reference() -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """(experiment rows t*, P*), (delta-SPH rows t*, exp, H/dx 40, 80, 320) and De Courcy et
+    al. (2024) per sensor of ``DE_COURCY`` (rows t*, P*)."""
     exp = np.loadtxt(DATA / "buchner2002-p1.csv", delimiter=",", skiprows=2)
     dsph = np.loadtxt(DATA / "marrone2011-p1-deltasph.csv", delimiter=",", skiprows=2)
-    dc = np.loadtxt(DATA / "decourcy2024-p4-deltasph.csv", delimiter=",", skiprows=2)
+    dc = {k: np.loadtxt(DATA / f"decourcy2024-{k.lower()}-deltasph.csv", delimiter=",", skiprows=2) for k in DE_COURCY}
     return exp, dsph, dc
 
 

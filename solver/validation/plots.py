@@ -40,28 +40,38 @@ def standing_wave(series: dict, dims: int, T0: float, path: Path) -> None:
     plt.close(fig)
 
 
-def buchner(series: dict, exp: np.ndarray, dsph: np.ndarray, dc: np.ndarray, path: Path) -> None:
+def buchner(series: dict, exp: np.ndarray, dsph: np.ndarray, dc: dict, path: Path) -> None:
     """Wall pressure histories: P1 (0.2 H) against the experiment and delta-SPH at H/dx
-    40/80/320; the sensor's height (0.16 m) against De Courcy et al. (2024); runs overlaid."""
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(11, 9), sharex=True, constrained_layout=True)
+    40/80/320; De Courcy et al. (2024)'s four sensors against their H/dx 400; runs overlaid."""
+    from solver.validation.dam_break import DE_COURCY, HISTORY
+
+    fig = plt.figure(figsize=(12, 12), constrained_layout=True)
+    grid = fig.add_gridspec(3, 2, height_ratios=(1.3, 1, 1))
+    ax = fig.add_subplot(grid[0, :])
+    small = [fig.add_subplot(grid[1 + j // 2, j % 2], sharex=ax) for j in range(4)]
     ax.plot(exp[:, 0], exp[:, 1], "o", ms=3, color="k", label="Buchner (2002) experiment (sensor at 0.16 m)")
     for col, hdx, ls in ((2, 40, "--"), (3, 80, "-."), (4, 320, ":")):
         ax.plot(dsph[:, 0], dsph[:, col], ls, color="0.45", lw=1.2, label=f"delta-SPH H/dx {hdx} (Marrone 2011)")
-    bx.plot(dc[:, 0], dc[:, 1], "-", color="0.3", lw=1.6, label="delta-SPH H/dx 400 (De Courcy 2024, P4)")
     colors = plt.cm.plasma(np.linspace(0.0, 0.8, len(series)))
-    for c, (hdr, (t, p, ps)) in zip(colors, series.items()):
+    for c, (hdr, (t, p, pdc)) in zip(colors, series.items()):
         ax.plot(t, p, color=c, lw=1.0, label=f"slosh H/dr {hdr}")
-        bx.plot(t, ps, color=c, lw=1.0, label=f"slosh H/dr {hdr}")
-    for a, title in ((ax, "P1 read at z = 0.2 H = 0.12 m, as 2D simulations compare with Buchner's P1"),
-                     (bx, "at the sensor's own height, z = 0.16 m")):
-        a.axvspan(2.6, 5.5, color="tab:blue", alpha=0.05, label="RMS window t* 2.6-5.5")
+        for j, bx in enumerate(small):
+            bx.plot(t, pdc[:, j], color=c, lw=1.0, label=f"slosh H/dr {hdr}")
+    for bx, (k, z) in zip(small, DE_COURCY.items()):
+        bx.plot(dc[k][:, 0], dc[k][:, 1], "-", color="0.25", lw=1.6, label=f"De Courcy (2024) {k}, H/dx 400")
+        bx.set_title(f"De Courcy's {k}: z = {1000 * z:g} mm, 8.4 mm face", fontsize=10)
+    ax.set_title("Dam break, downstream wall: P1 read at z = 0.2 H = 0.12 m (9 mm face), as 2D simulations "
+                 "compare with Buchner's P1", fontsize=10)
+    for a in (ax, *small):
+        a.axvspan(*HISTORY, color="tab:blue", alpha=0.05, label=f"RMS window t* {HISTORY[0]:g}-{HISTORY[1]:g}")
         a.set_xlim(2.0, 6.0)
-        a.set_ylim(-0.3, 1.6)
         a.set_ylabel("P* = p / (rho g H)")
-        a.set_title(f"Dam break, downstream wall, 9 mm sensor: {title}", fontsize=10)
-        a.legend(fontsize=8, ncol=2, loc="upper left")
+        a.legend(fontsize=7, loc="upper right")
         a.grid(alpha=0.3)
-    bx.set_xlabel("t* = t sqrt(g/H)")
+    ax.set_ylim(-0.1, 1.4)
+    for a in small[2:]:
+        a.set_xlabel("t* = t sqrt(g/H)")
+    fig.suptitle("Probes read the wall's load (output.probe_reading = wall-load)", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -1,9 +1,9 @@
 """Real mpiexec ranks (the mpich wheel's): decomposition-independent results, migration,
 rebalancing, restarts across rank counts, and a killed rank bringing the job down.
 
-Tolerance: the pair sums run in (cell, global id) order on every rank count and probes are
-evaluated by the rank owning the probe point, so the probe histories must be bit-identical
-(measured difference: 0.0). Tiny cases, one numba thread per rank (MPICH busy-polls when
+Tolerance: the pair sums run in (cell, global id) order on every rank count, and the probes
+(the wall's load) are sums of integers over each rank's own particles, so the probe histories
+must be bit-identical (measured difference: 0.0). Tiny cases, one numba thread per rank (MPICH busy-polls when
 oversubscribed).
 """
 
