@@ -242,12 +242,12 @@ class LoadMap:
     Each sensor point lies on one wall plane; the boundary particles of that plane (all
     layers) within one spacing of the point along the wall carry hat weights
     prod (1 - |d.t|/dr) over the plane's lattice axes t, divided by dr^(d-1) times the sum
-    of the weights over the first layer (1 away from the plane's edges): a column's load
-    [N, per metre in 2D] becomes a pressure [Pa]. ``start``/``point``/``weight``: CSR by
-    boundary particle. ``plane_start``/``plane_points``: the sensor points of each tank plane
-    (CSR by plane). ``scale``: the same normalisation per point, for loads not carried by a
-    boundary particle (the wall repulsion of a particle, spread with the same hat).
-    ``calibrate`` then divides each point's weights by its reading in a uniform unit pressure.
+    of the weights over the first layer (1 away from the plane's edges), and by ``unit``: a
+    column's load [N, per metre in 2D] becomes a pressure [Pa] that a uniform pressure reads
+    exactly. ``start``/``point``/``weight``: CSR by boundary particle.
+    ``plane_start``/``plane_points``: the sensor points of each tank plane (CSR by plane).
+    ``scale``: the same normalisation per point, for loads not carried by a boundary particle
+    (the wall repulsion of a particle, spread with the same hat).
     """
 
     start: np.ndarray
@@ -258,20 +258,11 @@ class LoadMap:
     t1: np.ndarray
     t2: np.ndarray
     scale: np.ndarray
-    plane: np.ndarray  # the tank plane of each point
-    unit: np.ndarray | None = None  # after ``calibrate``: each point's uncalibrated reading in a unit pressure
-
-    def calibrate(self, unit: np.ndarray) -> None:
-        """Divide every point's weights by ``unit``, its reading in a uniform unit pressure:
-        next to a corner the kernel support of the boundary particles is cut by the other wall
-        (the column at dr/2 from a right-angle corner carries 0.68 of the load of the others in
-        a uniform pressure, the next 0.93), which a transducer calibrated in still water does
-        not show."""
-        if np.any(unit <= 0.0):
-            raise ValueError("a sensor point carries no load in a uniform pressure")
-        self.weight /= unit[self.point]
-        self.scale /= unit
-        self.unit = unit
+    #: each point's reading in a uniform unit pressure before the division by it: next to a
+    #: corner the kernel support of the boundary particles is cut by the other wall (the column
+    #: at dr/2 from a right-angle corner carries 0.68 of the load of the others, the next 0.93),
+    #: which a transducer calibrated in still water does not show
+    unit: np.ndarray
 
 
 def plane_lattice(anchor: np.ndarray, n: np.ndarray, t1: np.ndarray, t2: np.ndarray, reach: float, dr: float,
@@ -290,13 +281,19 @@ def plane_lattice(anchor: np.ndarray, n: np.ndarray, t1: np.ndarray, t2: np.ndar
 
 
 def load_map(points: np.ndarray, point_normals: np.ndarray, tank: TankGeometry, wall_pos: np.ndarray,
-             wall_nrm: np.ndarray, dr: float) -> LoadMap:
-    """The ``LoadMap`` of sensor points (Q, 3) with their probes' inward normals (Q, 3)."""
+             wall_nrm: np.ndarray, dr: float, support: float, unit_load) -> LoadMap:
+    """The ``LoadMap`` of sensor points (Q, 3) with their probes' inward normals (Q, 3).
+
+    ``unit_load(boundary particles, fluid points)`` is the normal load of each boundary
+    particle from fluid points at rest in a uniform unit pressure; each sensor point is
+    calibrated by its reading over the water settled against its wall (``plane_lattice``, out
+    to the kernel ``support`` and a spacing beyond the point's columns)."""
     q_n, m = len(points), len(wall_pos)
     planes = np.zeros(q_n, dtype=np.int64)
     t1 = np.zeros((q_n, 3))
     t2 = np.zeros((q_n, 3))
     scale = np.zeros(q_n)
+    unit = np.zeros(q_n)
     rows_w, rows_p, rows_h = [], [], []
     for c in range(q_n):
         dist = np.abs(tank.normals @ points[c] - tank.offsets)
@@ -317,9 +314,16 @@ def load_map(points: np.ndarray, point_normals: np.ndarray, tank: TankGeometry, 
         norm = dr ** (tank.dims - 1) * hat[first].sum()
         if norm <= 0.0:
             raise ValueError(f"sensor point {points[c].tolist()} has no boundary particle behind it")
-        scale[c] = 1.0 / norm
         keep = hat > 0.0
-        rows_w.append(sel[keep]), rows_p.append(np.full(int(keep.sum()), c)), rows_h.append(hat[keep] / norm)
+        w = sel[keep]
+        weight = hat[keep] / norm
+        anchor = wall_pos[sel[np.argmax(first & keep)]]  # a first-layer particle of the point's columns
+        water = plane_lattice(anchor, n, t1[c], t2[c], support + 2.0 * dr, dr, tank)
+        unit[c] = float(np.sum(weight * unit_load(w, water)))
+        if unit[c] <= 0.0:
+            raise ValueError(f"sensor point {points[c].tolist()} carries no load in a uniform pressure")
+        scale[c] = 1.0 / norm / unit[c]
+        rows_w.append(w), rows_p.append(np.full(len(w), c)), rows_h.append(weight / unit[c])
     w = np.concatenate(rows_w) if rows_w else np.zeros(0, dtype=np.int64)
     p = np.concatenate(rows_p) if rows_p else np.zeros(0, dtype=np.int64)
     h = np.concatenate(rows_h) if rows_h else np.zeros(0)
@@ -329,4 +333,4 @@ def load_map(points: np.ndarray, point_normals: np.ndarray, tank: TankGeometry, 
     porder = np.argsort(planes, kind="stable")
     pstart = np.zeros(len(tank.normals) + 1, dtype=np.int64)
     np.cumsum(np.bincount(planes, minlength=len(tank.normals)), out=pstart[1:])
-    return LoadMap(start, p[order].astype(np.int64), h[order], pstart, porder.astype(np.int64), t1, t2, scale, planes)
+    return LoadMap(start, p[order].astype(np.int64), h[order], pstart, porder.astype(np.int64), t1, t2, scale, unit)

@@ -173,7 +173,6 @@ class DistributedSimulation(Simulation):
         (own + ghost)."""
         if self.case.output.probe_reading == "wall-load":
             return super().probe_pressures()
-        n = self.n
         out = np.zeros(len(self.probe_points))
         if len(out):
             pos_all = np.concatenate([self.p.pos, np.zeros((self.n_ghost, 3))])

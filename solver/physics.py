@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
@@ -366,7 +367,7 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
                                                                prm, fx, fy, fz, r2max, i, w)
             if not ok or pe == 0.0:
                 continue
-            load = -2.0 * pe * gw * vol[i] * (ex * wnrm[w, 0] + ey * wnrm[w, 1] + ez * wnrm[w, 2])
+            load = pair_load(pe, gw, vol[i], ex, ey, ez, wnrm, w)
             for m in range(b0, b1):
                 out[map_point[m]] += _quantize(map_weight[m] * load * inv_q, big)
         for q in range(plane_normals.shape[0]):
@@ -384,21 +385,30 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
 
 
 @njit(cache=True)
-def uniform_wall_load(wpos, wnrm, wvol, sel, pts, vol, prm, out):
+def uniform_wall_load(wpos, wnrm, woff, wvol, sel, pts, vol, prm, out):
     """Normal load of each boundary particle ``sel[k]`` from fluid points ``pts`` (volume ``vol``)
-    at a uniform unit pressure at rest: sum 2 |grad W| V_w V (-e.n_w) (``wall_load`` with P_E = 1)."""
+    at rest in a uniform unit pressure and no body force: ``wall_load``'s pair sum with the
+    state that gives P_E = 1."""
     r2max = 4.0 * prm.h * prm.h
+    n = pts.shape[0]
+    vel, gradp, gradu = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 9))
+    rho, p = np.ones(n), np.ones(n)
     for k in range(sel.shape[0]):
         w = sel[k]
         acc = 0.0
-        for i in range(pts.shape[0]):
-            dx, dy, dz, r2 = pair_vector(pts, i, wpos, w)
-            if r2 >= r2max:
-                continue
-            r = math.sqrt(r2)
-            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
-            acc -= 2.0 * gw * vol * (dx * wnrm[w, 0] + dy * wnrm[w, 1] + dz * wnrm[w, 2]) / r
+        for i in range(n):
+            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pts, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
+                                                               prm, 0.0, 0.0, 0.0, r2max, i, w)
+            if ok:
+                acc += pair_load(pe, gw, vol, ex, ey, ez, wnrm, w)
         out[k] = acc
+
+
+@njit(cache=True, inline="always")
+def pair_load(pe, gw, vol_i, ex, ey, ez, wnrm, w):
+    """The normal load on boundary particle w of its pair with a fluid particle of volume
+    ``vol_i``: the reaction 2 P_E |grad W| V_w V_i (-e.n_w) of the wall's push."""
+    return -2.0 * pe * gw * vol_i * (ex * wnrm[w, 0] + ey * wnrm[w, 1] + ez * wnrm[w, 2])
 
 
 @njit(cache=True, inline="always")

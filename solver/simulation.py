@@ -15,7 +15,7 @@ import numpy as np
 from solver import physics
 from solver.case import Case
 from solver.diagnostics import reduce_state
-from solver.geometry import load_map, plane_lattice, sensor_points, wall_particles
+from solver.geometry import load_map, sensor_points, wall_particles
 from solver.initial import Particles, initial_particles
 from solver.integrator import RK4_NEXT, RK4_WEIGHTS, rk_stage
 from solver.kernels import kernel_norm
@@ -105,8 +105,7 @@ class Simulation:
         #: wall_repulsion's reach and strength (dr/2, c0^2/dr: see its docstring)
         self.repulsion = (0.5 * case.dr, case.fluid.c0**2 / case.dr)
         self.load_map = load_map(self.probe_points, self.probe_nrm[self.probe_owner], self.tank, self.wall_pos,
-                                 self.wall_nrm, case.dr)
-        self._calibrate_probes()
+                                 self.wall_nrm, case.dr, 2.0 * case.h, self._unit_wall_load)
         #: wall-load sums are integers of this many Pa (exact, order-free sums; 1e-6 Pa at c0 = 30 m/s)
         self.load_quantum = case.fluid.rho0 * case.fluid.c0**2 * 2.0**-40
         self._alloc()
@@ -285,23 +284,13 @@ class Simulation:
                               self.case.dr, *self.repulsion, self.load_quantum, out)
         return out
 
-    def _calibrate_probes(self) -> None:
-        """Every sensor point reads 1 in a uniform unit pressure over water settled against
-        its wall (``geometry.plane_lattice``)."""
-        m, case = self.load_map, self.case
-        rows = np.repeat(np.arange(len(m.start) - 1), np.diff(m.start))
-        unit = np.zeros(len(self.probe_points))
-        for c in range(len(unit)):
-            mine = np.nonzero(m.point == c)[0]
-            w = rows[mine]
-            n = self.tank.normals[m.plane[c]]
-            depth = self.tank.offsets[m.plane[c]] - self.wall_pos[w] @ n
-            anchor = self.wall_pos[w[np.argmin(np.abs(depth - 0.5 * case.dr))]]
-            pts = plane_lattice(anchor, n, m.t1[c], m.t2[c], 2.0 * case.h + 2.0 * case.dr, case.dr, self.tank)
-            loads = np.zeros(len(w))
-            physics.uniform_wall_load(self.wall_pos, self.wall_nrm, self.wall_vol, w, pts, case.dr**case.dims, self.prm, loads)
-            unit[c] = float(np.sum(m.weight[mine] * loads))
-        m.calibrate(unit)
+    def _unit_wall_load(self, walls: np.ndarray, water: np.ndarray) -> np.ndarray:
+        """Normal load of boundary particles ``walls`` from fluid points ``water`` at rest in a
+        uniform unit pressure, through the wall model's own pair (``physics.uniform_wall_load``)."""
+        out = np.zeros(len(walls))
+        physics.uniform_wall_load(self.wall_pos, self.wall_nrm, self.wall_off, self.wall_vol, walls, water,
+                                  self.case.dr**self.case.dims, self.prm, out)
+        return out
 
     def global_load(self, sums: np.ndarray) -> np.ndarray:
         """The wall-load sums of all ranks (one rank: its own)."""
