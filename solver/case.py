@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from solver.geometry import TankGeometry, make_tank
 from solver.layout import LayoutError, layout_probes
-from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SCHEME_DEFAULTS, WALL_MODELS
+from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SCHEME_DEFAULTS, SHIFTING, WALL_MODELS
 
 DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 
@@ -89,13 +89,15 @@ class Resolution(_Model):
     riemann: str | None = Field(None, description=f"one of {sorted(RIEMANN_SOLVERS)}; default per dims")
     limiter: str = Field("vanleer", description=f"MUSCL slope limiter, one of {sorted(LIMITERS)}")
     wall: str | None = Field(None, description=f"fluid-wall model, one of {sorted(WALL_MODELS)}; default per dims")
+    shifting: str | None = Field(None, description=f"particle shifting, one of {sorted(SHIFTING)}; default per dims")
     skin: float = Field(0.3, ge=0.0, le=1.0, description="neighbour-list skin as a fraction of h [-]")
 
     @model_validator(mode="after")
     def _check(self) -> "Resolution":
         if (self.H_over_dr is None) == (self.dr is None):
             raise ValueError("give exactly one of H_over_dr and dr")
-        for field, table in (("kernel", KERNELS), ("riemann", RIEMANN_SOLVERS), ("limiter", LIMITERS), ("wall", WALL_MODELS)):
+        for field, table in (("kernel", KERNELS), ("riemann", RIEMANN_SOLVERS), ("limiter", LIMITERS), ("wall", WALL_MODELS),
+                             ("shifting", SHIFTING)):
             if getattr(self, field) is not None and getattr(self, field) not in table:
                 raise ValueError(f"{field} {getattr(self, field)!r} is not one of {sorted(table)}")
         return self

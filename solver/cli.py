@@ -26,6 +26,7 @@ from solver.estimate import estimate, format_estimate
 from solver.library import builtin_description, builtin_names, case_to_toml, load_case
 from solver.motion import MotionError
 from solver.motion_cli import add_command as add_motion_command
+from solver.names import SHIFTING
 from solver.run import Control, resume_run, run_case
 
 EXIT_BAD_INPUT = 2
@@ -74,6 +75,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int)
     p.add_argument("--h-over-dr", type=float, help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
     p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec")
+    p.add_argument("--shifting", choices=sorted(SHIFTING), default="none", help="particle shifting (default: none)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("validate", help="run the physics validation suite; writes report.md, validation.json, plots")
@@ -291,7 +293,8 @@ def cmd_bench(args) -> int:
     if args.ranks > 1:
         return relaunch_under_mpiexec(args.ranks, args.threads)
     _threads(args.threads)
-    run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr, comm=mpi_comm())
+    run_bench(dims=args.dims, particles=args.particles, steps=args.steps, h_over_dr=args.h_over_dr, comm=mpi_comm(),
+              shifting=args.shifting)
     return 0
 
 

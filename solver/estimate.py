@@ -12,6 +12,10 @@ from solver.scaling import Froude
 #: The cost scales with the neighbour count, (h/dr)^dims.
 MEASURED_EFFICIENCY_US = {3: (7.5, 1.05), 2: (5.6, 1.5)}
 
+#: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
+#: delta-plus` against `--shifting none`, one thread, the same run; README, Validation)
+SHIFTING_COST = {2: 1.13, 3: 1.13}
+
 #: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
 PAPER_TABLE2 = {
     "lng-sw": (370_000, 0.817, 14.0, 269),
@@ -26,6 +30,8 @@ def estimate(case: Case) -> dict:
     n = len(initial_particles(case, case.tank_geometry()))
     eff0, hod0 = MEASURED_EFFICIENCY_US[case.dims]
     eff = eff0 * (case.resolution.h_over_dr / hod0) ** case.dims
+    if case.resolution.shifting != "none":
+        eff *= SHIFTING_COST[case.dims]
     steps = case.n_steps
     fr = Froude(case.output.report_scale)
     samples = steps // case.output.probe_every + 1
@@ -45,7 +51,8 @@ def format_estimate(e: dict) -> str:
         ("case", e["case"]), ("particles", f"{e['particles']:,}"),
         ("dt", f"{e['dt_s']:.4g} s simulated = {e['dt_ship_ms']:.4g} ms ship"),
         ("steps", f"{e['steps']:,} ({e['steps'] / 1e6:.2f} M)"),
-        ("CPU-efficiency (est.)", f"{e['cpu_efficiency_us']:.2f} us (measured by slosh bench, scaled by (h/dr)^d)"),
+        ("CPU-efficiency (est.)", f"{e['cpu_efficiency_us']:.2f} us (measured by slosh bench, scaled by (h/dr)^d"
+                                  " and for shifting)"),
         ("CPU cost (est.)", f"{e['cpu_core_days']:.1f} core-days"),
         ("disk: probes.h5", _bytes(e["probes_h5_bytes"])),
         ("disk: snapshots", f"{_bytes(e['snapshots_bytes'])} in {e['snapshots']} files"),

@@ -25,6 +25,10 @@ LIMITERS = {"minmod": 0, "vanleer": 1, "vanalbada": 2, "first-order": 3}
 #: (physics.WALL_LOWDISS_K): the impedance acts on impacts, not on waves
 WALL_MODELS = {"riemann-muscl": 0, "riemann-first-order": 1, "riemann-lowdiss": 2}
 
+#: particle shifting after each step: "none", or "delta-plus": the shifting of Sun et al. (2017)
+#: delta+-SPH, tangential only at the free surface (physics.shifting)
+SHIFTING = {"none": 0, "delta-plus": 1}
+
 #: scheme defaults per number of dimensions (a case field that is not given takes these),
 #: chosen from the standing-wave, dam-break and Martin & Moyce measurements of issue 13 (the
 #: README's Validation section): the "riemann-lowdiss" wall in both, h/dr 2.0 in 2D (the first
@@ -32,6 +36,6 @@ WALL_MODELS = {"riemann-muscl": 0, "riemann-first-order": 1, "riemann-lowdiss": 
 #: 10 periods at H/dr 12, the best measured there: h/dr 2.0 spreads the kernel over a third of
 #: the depth and runs 2.3 % slow, the first-order wall at 1.5 keeps 0.14 of the mode)
 SCHEME_DEFAULTS = {
-    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss"},
-    3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss"},
+    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none"},
+    3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none"},
 }

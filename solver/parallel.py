@@ -143,6 +143,9 @@ class DistributedSimulation(Simulation):
     def exchange_gradients(self) -> None:
         self._halo(self.gradp, self.gradu, self.mut)
 
+    def exchange_ghosts(self, *arrays) -> None:
+        self._halo(*arrays)
+
     def global_max(self, x: float) -> float:
         return self.comm.allreduce(x, op=MPI.MAX)
 

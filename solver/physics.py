@@ -495,6 +495,130 @@ def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, 
         out[k] = sp / sw if sw >= 0.5 * wet and sw > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def _min_eig_sym(m00, m01, m02, m11, m12, m22, dims):
+    """Smallest eigenvalue of a symmetric matrix: the (y, z) block in 2D, the whole in 3D."""
+    if dims == 2:
+        a, b, c = m11, m12, m22
+        return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    q = (m00 + m11 + m22) / 3.0
+    p1 = m01 * m01 + m02 * m02 + m12 * m12
+    p2 = (m00 - q) ** 2 + (m11 - q) ** 2 + (m22 - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-300:
+        return q
+    pp = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (m00 - q) / pp, (m11 - q) / pp, (m22 - q) / pp
+    b01, b02, b12 = m01 / pp, m02 / pp, m12 / pp
+    det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
+    phi = math.acos(min(max(0.5 * det, -1.0), 1.0)) / 3.0
+    return q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
+
+
+@njit(cache=True, inline="always")
+def _shift_sums(acc, pos, i, pb, vb, own, start, lst, prm, r2max, w_dr):
+    """``acc`` plus the pairs of i with the points ``pb`` listed in (start, lst): the six
+    entries of sum d (x) grad_i W V_j (d = r_j - r_i) and sum [1 + R (W / W(dr))^4] grad_i W
+    V_j (``shifting_field``); with ``own`` every V_j is V_i (boundary particles: the water
+    continued into the wall at particle i's density)."""
+    m00, m01, m02, m11, m12, m22, tx, ty, tz = acc
+    for k in range(start[i], start[i + 1]):
+        j = lst[k]
+        dx, dy, dz, r2 = pair_vector(pos, i, pb, j)
+        if r2 >= r2max or r2 == 0.0:
+            continue
+        q = math.sqrt(r2) / prm.h
+        f = -kernel_f(prm.kernel, q, prm.alpha, prm.h) * (vb[i] if own else vb[j])
+        gx, gy, gz = f * dx, f * dy, f * dz
+        m00 += dx * gx
+        m01 += dx * gy
+        m02 += dx * gz
+        m11 += dy * gy
+        m12 += dy * gz
+        m22 += dz * gz
+        wr = kernel_w(prm.kernel, q, prm.alpha) / w_dr
+        c = 1.0 + 0.2 * wr * wr * wr * wr
+        tx += c * gx
+        ty += c * gy
+        tz += c * gz
+    return m00, m01, m02, m11, m12, m22, tx, ty, tz
+
+
+@njit(cache=True, parallel=True)
+def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh):
+    """First pass of the particle shifting of delta+-SPH (Sun, Colagrossi, Marrone & Zhang 2017).
+
+    ``lam[i]``: the smallest eigenvalue of sum_j (r_j - r_i) (x) grad_i W_ij V_j over the fluid
+    and boundary particles (1 inside the fluid, about 0.5 on a flat free surface, 0.7-0.9
+    one layer under it); ``dsh[i]`` = -sum_j [1 + R (W_ij / W(dr))^4] grad_i W_ij V_j, R = 0.2,
+    the shift direction before its scale. The boundary particles complete the support, so
+    nobody is shifted into a wall; they count with particle i's volume, else compressed water next to a wall would be shifted off it.
+    """
+    r2max = 4.0 * prm.h * prm.h
+    for i in prange(nstart.shape[0] - 1):
+        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        acc = _shift_sums(acc, pos, i, pos, vol, False, nstart, nlist, prm, r2max, w_dr)
+        acc = _shift_sums(acc, pos, i, wpos, vol, True, wstart, wlist, prm, r2max, w_dr)
+        m00, m01, m02, m11, m12, m22, tx, ty, tz = acc
+        lam[i] = _min_eig_sym(m00, m01, m02, m11, m12, m22, prm.dims)
+        dsh[i, 0] = 0.0 if prm.dims == 2 else -tx
+        dsh[i, 1] = -ty
+        dsh[i, 2] = -tz
+
+
+@njit(cache=True, parallel=True)
+def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spray, normals, offsets, out):
+    """Second pass: the shift dr_i = scale dsh_i (``shifting_field``), scale = CFL Ma (2h)^2.
+
+    A particle is at the free surface when its lambda or a fluid neighbour's (``lam``, ghosts
+    included) is below ``lam_surface`` (Sun et al. 2017 take 0.75); there only the part of the
+    shift along the surface is kept, the normal n = -grad lambda / |grad lambda| removed
+    (grad lambda = sum_j (lambda_j - lambda_i) grad_i W_ij V_j), so the surface is not pushed
+    out. Within 2h of a wall plane (``normals``, ``offsets``) the wall-normal part is removed:
+    the wall model alone sets how water lies against a wall (shifted against the boundary
+    lattice, compressed water next to a wall would be moved off it or onto it, and at the
+    contact line the boundary particles above the water push the surface off the wall). A
+    particle with lambda below ``lam_spray`` (drops, thin jets) is not shifted.
+    """
+    r2max = 4.0 * prm.h * prm.h
+    for i in prange(nstart.shape[0] - 1):
+        ox, oy, oz = scale * dsh[i, 0], scale * dsh[i, 1], scale * dsh[i, 2]
+        if lam[i] < lam_spray:
+            ox = oy = oz = 0.0
+        else:
+            near = lam[i] < lam_surface
+            gx = gy = gz = 0.0
+            for k in range(nstart[i], nstart[i + 1]):
+                j = nlist[k]
+                dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
+                if r2 >= r2max or r2 == 0.0:
+                    continue
+                if lam[j] < lam_surface:
+                    near = True
+                f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j] * (lam[j] - lam[i])
+                gx += f * dx
+                gy += f * dy
+                gz += f * dz
+            # each wall within 2h: the wall-normal part removed (from the surface normal too)
+            nx, ny, nz = -gx, -gy, -gz
+            for w in range(normals.shape[0]):
+                wx, wy, wz = normals[w, 0], normals[w, 1], normals[w, 2]
+                if wx * pos[i, 0] + wy * pos[i, 1] + wz * pos[i, 2] - offsets[w] < 2.0 * prm.h:
+                    d = ox * wx + oy * wy + oz * wz
+                    ox, oy, oz = ox - d * wx, oy - d * wy, oz - d * wz
+                    d = nx * wx + ny * wy + nz * wz
+                    nx, ny, nz = nx - d * wx, ny - d * wy, nz - d * wz
+            if near:
+                g = math.sqrt(nx * nx + ny * ny + nz * nz)
+                if g > 1e-12 * (abs(gx) + abs(gy) + abs(gz)) and g > 0.0:
+                    d = (ox * nx + oy * ny + oz * nz) / (g * g)
+                    ox, oy, oz = ox - d * nx, oy - d * ny, oz - d * nz
+                else:  # no direction left along the surface: a 2D contact line
+                    ox = oy = oz = 0.0
+        out[i, 0] = ox
+        out[i, 1] = oy
+        out[i, 2] = oz
+
+
 @njit(cache=True, parallel=True)
 def enforce_walls(pos, vel, normals, offsets, margin):
     """Last-resort impermeability: a particle closer than ``margin`` to a wall plane is put

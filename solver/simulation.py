@@ -18,14 +18,21 @@ from solver.diagnostics import reduce_state
 from solver.geometry import load_map, sensor_points, wall_particles
 from solver.initial import Particles, initial_particles
 from solver.integrator import RK4_NEXT, RK4_WEIGHTS, rk_stage
-from solver.kernels import kernel_norm
+from solver.kernels import kernel_norm, kernel_w
 from solver.motion import ROTATIONS, frame_kinematics, motion_from_case
-from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, WALL_MODELS
+from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SHIFTING, WALL_MODELS
 from solver.neighbours import Grid, cell_starts, neighbour_lists, sort_order
 
 
 #: closest approach of a particle to a wall plane [dr]
 WALL_MARGIN = 0.05
+
+#: physics.shifting: free surface below the first lambda (with the particles within the kernel
+#: of it: shifted along the surface only; Sun et al. 2017), spray below the second (not shifted)
+SHIFT_LAMBDA_SURFACE = 0.75
+SHIFT_LAMBDA_SPRAY = 0.2
+#: physics.shifting's Mach number, the step's maximum speed over c0, is capped at this
+SHIFT_MACH_MAX = 0.1
 
 
 class Diverged(RuntimeError):
@@ -48,8 +55,8 @@ class Diagnostics:
 @dataclass
 class PhaseTimes:
     seconds: dict = field(default_factory=lambda: dict.fromkeys(
-        ("neighbours", "halo", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "probes",
-         "diagnostics"), 0.0))
+        ("neighbours", "halo", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "shifting",
+         "probes", "diagnostics"), 0.0))
 
     def add(self, name: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -108,6 +115,9 @@ class Simulation:
                                  self.wall_nrm, case.dr, 2.0 * case.h, self._unit_wall_load)
         #: wall-load sums are integers of this many Pa (exact, order-free sums; 1e-6 Pa at c0 = 30 m/s)
         self.load_quantum = case.fluid.rho0 * case.fluid.c0**2 * 2.0**-40
+        self.shifting = SHIFTING[case.resolution.shifting]
+        #: W(dr), the reference of the anti-clustering term of physics.shifting
+        self.w_dr = kernel_w(self.prm.kernel, case.dr / case.h, self.prm.alpha)
         self._alloc()
         self.rebuild(ref)
 
@@ -123,6 +133,8 @@ class Simulation:
         self.mass_all = np.zeros(m)
         self.mass_all[:n] = self.p.mass
         self.dudt, self.dvdt = np.zeros((n, 3)), np.zeros(n)
+        self.shift = np.zeros((n, 3))
+        self.lam, self.dsh = np.zeros(m), np.zeros((m, 3))
         self.acc_pos, self.acc_vel, self.acc_vol = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
 
     # ---- hooks a distributed run overrides (no-ops on one rank) ---------------
@@ -131,6 +143,9 @@ class Simulation:
 
     def exchange_gradients(self) -> None:
         """Fill the ghost rows of gradp, gradu and mut."""
+
+    def exchange_ghosts(self, *arrays) -> None:
+        """Fill the ghost rows of per-particle arrays (own rows first) from their owners."""
 
     def global_max(self, x: float) -> float:
         return x
@@ -224,10 +239,32 @@ class Simulation:
         p.pos, self.acc_pos = self.acc_pos, p.pos
         p.vel, self.acc_vel = self.acc_vel, p.vel
         p.vol, self.acc_vol = self.acc_vol, p.vol
+        if self.shifting:
+            self._shift(umax)
         self.wall_corrections += physics.enforce_walls(p.pos, p.vel, self.tank.normals, self.tank.offsets,
                                                        WALL_MARGIN * self.case.dr)
         self.step += 1
         self.t = self.step * dt
+
+    def _shift(self, umax: float) -> None:
+        """Particle shifting at the end of the step (``physics.shifting``), over the new
+        positions of own and ghost particles; velocities and volumes move with the particle."""
+        t0 = time.perf_counter()
+        p, n = self.p, self.n
+        self.pos_s[:n] = p.pos
+        self.vel_s[:n] = p.vel
+        self.vol_s[:n] = p.vol
+        self.exchange_state(self.pos_s, self.vel_s, self.vol_s)
+        physics.shifting_field(self.pos_s, self.vol_s, self.ff_start, self.ff_list, self.wall_pos, self.fw_start,
+                               self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
+        self.exchange_ghosts(self.lam)
+        # CFL Ma (2h)^2 = 4 h U dt (dt = CFL h / c0), Ma = U / c0 with U the step's speed bound,
+        # at most SHIFT_MACH_MAX: the Mach number delta+-SPH is designed for
+        scale = 4.0 * self.case.h * min(umax, SHIFT_MACH_MAX * self.case.fluid.c0) * self.dt
+        physics.shifting(self.pos_s, self.vol_s, self.ff_start, self.ff_list, self.prm, self.lam, self.dsh, scale,
+                         SHIFT_LAMBDA_SURFACE, SHIFT_LAMBDA_SPRAY, self.tank.normals, self.tank.offsets, self.shift)
+        p.pos += self.shift
+        self.times.add("shifting", t0)
 
     def advance_to(self, t_end: float, every=None) -> None:
         """Step to ``t_end`` with diagnostics (and their divergence checks) after every step,

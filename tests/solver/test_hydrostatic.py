@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from solver.library import load_case
-from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, WALL_MODELS
+from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SHIFTING, WALL_MODELS
 from tests.solver.helpers import run_steps
 
 
@@ -34,12 +34,13 @@ def test_side_probe_reads_hydrostatic_pressure():
 
 
 SCHEMES = ([("kernel", k) for k in sorted(KERNELS)] + [("riemann", r) for r in sorted(RIEMANN_SOLVERS)]
-           + [("limiter", lim) for lim in sorted(LIMITERS)] + [("wall", w) for w in sorted(WALL_MODELS)])
+           + [("limiter", lim) for lim in sorted(LIMITERS)] + [("wall", w) for w in sorted(WALL_MODELS)]
+           + [("shifting", s) for s in sorted(SHIFTING)])
 
 
 @pytest.mark.parametrize("field,value", SCHEMES, ids=[f"{f}={v}" for f, v in SCHEMES])
 def test_every_scheme_keeps_still_water_still(field, value):
-    """Each kernel, Riemann solver, limiter and wall model keeps a still tank still for 0.5 s: no
+    """Each kernel, Riemann solver, limiter, wall model and shifting keeps a still tank still for 0.5 s: no
     divergence, no particle lost, max speed under 5% of sqrt(g H); with MUSCL
     reconstruction the bottom probe is within 3% of rho g H.
 

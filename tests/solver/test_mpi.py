@@ -41,10 +41,13 @@ def last_snapshot(out):
         return f["gid"][()], f["pos"][()], f["vel"][()]
 
 
-@pytest.mark.parametrize("case,t_end", [("dam-break-2d", "0.15"), ("sloshing-3d", "0.05")])
-def test_one_two_three_ranks_agree_bit_for_bit(tmp_path, case, t_end):
-    # sloshing-3d at H/dr 10 (its own 16 costs 15x): the decomposition is under test, not the waves
+@pytest.mark.parametrize("case,t_end,scheme", [("dam-break-2d", "0.15", None), ("sloshing-3d", "0.05", None),
+                                               ("dam-break-2d", "0.15", 'shifting="delta-plus"')])
+def test_one_two_three_ranks_agree_bit_for_bit(tmp_path, case, t_end, scheme):
+    # sloshing-3d at H/dr 10 (its own 16 costs 15x): the decomposition is under test, not the waves;
+    # particle shifting reads the ghosts' lambda (exchanged once more per step)
     over = ["--set", "resolution.H_over_dr=10"] if case == "sloshing-3d" else []
+    over += ["--set", f"resolution.{scheme}"] if scheme else []
     outs = [run(tmp_path, f"r{n}", case, "--set", f"time.t_end={t_end}", *over, ranks=n) for n in (1, 2, 3)]
     ref_h, ref_s = history(outs[0]), last_snapshot(outs[0])
     for out in outs[1:]:

@@ -49,6 +49,20 @@ def test_extend_a_completed_run_bit_for_bit(tmp_path, reference):
     assert run["state"] == "completed" and run["epoch"] == 1
 
 
+def test_extend_a_run_with_particle_shifting_bit_for_bit(tmp_path):
+    """The shift reads the step's speed bound, which the checkpoint carries: a resumed run
+    with ``shifting = "delta-plus"`` equals the uninterrupted one."""
+    shift = ["--set", 'resolution.shifting="delta-plus"']
+    r = slosh("run", *RUN, *shift, "--out", str(tmp_path / "ref"), "--quiet", "--set", "time.t_end=0.3")
+    assert r.returncode == 0, r.stderr
+    r = slosh("run", *RUN, *shift, "--out", str(tmp_path / "split"), "--quiet", "--set", "time.t_end=0.15",
+              "--set", "output.checkpoint_every=100")
+    assert r.returncode == 0, r.stderr
+    r = slosh("resume", str(tmp_path / "split"), "--quiet", "--set", "time.t_end=0.3")
+    assert r.returncode == 0, r.stderr
+    assert_identical(probes(tmp_path / "split"), probes(tmp_path / "ref"))
+
+
 def _start(tmp_path, *extra):
     exe = os.path.join(os.path.dirname(sys.executable), "slosh")
     return subprocess.Popen([exe, "run", *RUN, "--out", str(tmp_path), "--quiet", "--set", f"time.t_end={T_END}",
@@ -144,6 +158,7 @@ def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
 
     stored = load_case(CASE).resolved_dict()
     old = json.loads(json.dumps(stored))
-    del old["resolution"]["wall"]
+    del old["resolution"]["wall"], old["resolution"]["shifting"]
     assert build_case(checkpoint_case(old)).resolution.wall == "riemann-first-order"
+    assert build_case(checkpoint_case(old)).resolution.shifting == "none"
     assert build_case(checkpoint_case(stored)).resolution.wall == stored["resolution"]["wall"]
