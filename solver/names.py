@@ -32,10 +32,13 @@ SHIFTING = {"none": 0, "delta-plus": 1}
 #: scheme defaults per number of dimensions (a case field that is not given takes these),
 #: chosen from the standing-wave, dam-break and Martin & Moyce measurements of issue 13 (the
 #: README's Validation section): the "riemann-lowdiss" wall in both, h/dr 2.0 in 2D (the first
-#: mode within 0.2-0.5 % at H/dr 20-40; at 1.5 it runs 1.6 % fast) and 1.5 in 3D (-1.1 % over
+#: mode within 0.2-0.5 % at H/dr 20-80; at 1.5 it runs 1.6 % fast) and 1.5 in 3D (-1.1 % over
 #: 10 periods at H/dr 12, the best measured there: h/dr 2.0 spreads the kernel over a third of
-#: the depth and runs 2.3 % slow, the first-order wall at 1.5 keeps 0.14 of the mode)
+#: the depth and runs 2.3 % slow, the first-order wall at 1.5 keeps 0.14 of the mode); the
+#: "delta-plus" shifting in 2D (the standing wave from a lattice unchanged, from a disordered
+#: start 0.45 of it kept instead of 0.23, the dam-break wall loads 10-25 % closer to De Courcy's
+#: at H/dr 40, the violent quick case at Mach 0.33 instead of 0.44; 10 % more CPU per step)
 SCHEME_DEFAULTS = {
-    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none"},
+    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "delta-plus"},
     3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none"},
 }

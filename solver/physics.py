@@ -75,6 +75,12 @@ def _inverse_sym3(a00, a01, a02, a11, a12, a22, dims):
             (a01 * a02 - a00 * a12) * inv, (a00 * a11 - a01 * a01) * inv)
 
 
+@njit(cache=True, inline="always")
+def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
+    """The six entries of sum d (x) g (symmetric) with one more pair added."""
+    return m00 + dx * gx, m01 + dx * gy, m02 + dx * gz, m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
+
+
 @njit(cache=True, parallel=True)
 def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
     """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7)."""
@@ -91,12 +97,7 @@ def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
             # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
             f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
             gx, gy, gz = f * dx, f * dy, f * dz
-            m00 += dx * gx
-            m01 += dx * gy
-            m02 += dx * gz
-            m11 += dy * gy
-            m12 += dy * gz
-            m22 += dz * gz
+            m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
             dp = p[j] - p[i]
             bp0 += dp * gx
             bp1 += dp * gy
@@ -529,12 +530,7 @@ def _shift_sums(acc, pos, i, pb, vb, own, start, lst, prm, r2max, w_dr):
         q = math.sqrt(r2) / prm.h
         f = -kernel_f(prm.kernel, q, prm.alpha, prm.h) * (vb[i] if own else vb[j])
         gx, gy, gz = f * dx, f * dy, f * dz
-        m00 += dx * gx
-        m01 += dx * gy
-        m02 += dx * gz
-        m11 += dy * gy
-        m12 += dy * gz
-        m22 += dz * gz
+        m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
         wr = kernel_w(prm.kernel, q, prm.alpha) / w_dr
         c = 1.0 + 0.2 * wr * wr * wr * wr
         tx += c * gx

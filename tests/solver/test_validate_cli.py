@@ -42,12 +42,12 @@ def test_validate_writes_report_json_and_plots(quick):
     assert all(name in report for name in ("standing-wave-2d", "buchner-p1", wave["plot"], p1["plot"]))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13 is open: at the defaults (riemann-lowdiss wall, h/dr 2.0 in 2D) "
-                   "the 2D first mode is within 0.2 % but keeps 59 % of its amplitude after 10 periods at H/dr 20 "
-                   "(the 0.85 of H/dr 40 applied at the quick resolution), and the dam-break P1 history (the wall's "
-                   "load at 0.12 m) is 43 % RMS off delta-SPH (it rises too slowly over t* 2.6-3.0, while De Courcy's "
-                   "four sensors are within 12-21 %); strict, so this turns into a failure "
-                   "the day the defaults pass")
+@pytest.mark.xfail(strict=True, reason="issue 13 is open: at the defaults (riemann-lowdiss wall, h/dr 2.0 and "
+                   "delta-plus shifting in 2D) the 2D first mode is within 0.2 % but keeps 60 % of its amplitude "
+                   "after 10 periods at H/dr 20 (the 0.85 of H/dr 40 applied at the quick resolution), and the "
+                   "dam-break P1 history (the wall's load at 0.12 m) is 36 % RMS off delta-SPH (it rises too slowly "
+                   "over t* 2.6-3.0, while De Courcy's four sensors are within 10-16 %); strict, so this turns into "
+                   "a failure the day the defaults pass")
 def test_validate_quick_passes_at_the_defaults(quick):
     out, proc = quick
     assert proc.returncode == 0, proc.stdout
