@@ -41,14 +41,12 @@ def last_snapshot(out):
         return f["gid"][()], f["pos"][()], f["vel"][()]
 
 
-@pytest.mark.parametrize("case,t_end,scheme", [("dam-break-2d", "0.15", None), ("sloshing-3d", "0.05", None),
-                                               ("dam-break-2d", "0.15", 'shifting="none"')])
-def test_one_two_three_ranks_agree_bit_for_bit(tmp_path, case, t_end, scheme):
+@pytest.mark.parametrize("case,t_end", [("dam-break-2d", "0.15"), ("sloshing-3d", "0.05")])
+def test_one_two_three_ranks_agree_bit_for_bit(tmp_path, case, t_end):
     # sloshing-3d at H/dr 10 (its own 16 costs 15x): the decomposition is under test, not the waves;
-    # 2D runs the delta-plus shifting by default (it reads the ghosts' lambda, exchanged once
-    # more per step); the third run is 2D without it
+    # 2D runs with the default delta-plus shifting (which reads the ghosts' lambda, exchanged
+    # once more per step), 3D without
     over = ["--set", "resolution.H_over_dr=10"] if case == "sloshing-3d" else []
-    over += ["--set", f"resolution.{scheme}"] if scheme else []
     outs = [run(tmp_path, f"r{n}", case, "--set", f"time.t_end={t_end}", *over, ranks=n) for n in (1, 2, 3)]
     ref_h, ref_s = history(outs[0]), last_snapshot(outs[0])
     for out in outs[1:]:

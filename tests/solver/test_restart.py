@@ -14,7 +14,8 @@ import pytest
 from tests.conftest import slosh
 
 CASE = "sloshing-2d"
-#: plumbing, not physics: the case at H/dr 20 (its own 40 would cost 10x)
+#: plumbing, not physics: the case at H/dr 20 (its own 40 would cost 10x); 2D runs the default
+#: delta-plus shifting, which reads the step's speed bound that the checkpoint carries
 RUN = [CASE, "--set", "resolution.H_over_dr=20"]
 T_END = 0.45  # 500 steps
 
@@ -47,20 +48,6 @@ def test_extend_a_completed_run_bit_for_bit(tmp_path, reference):
     assert_identical(probes(tmp_path), reference)
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["state"] == "completed" and run["epoch"] == 1
-
-
-def test_extend_a_run_with_particle_shifting_bit_for_bit(tmp_path):
-    """The shift reads the step's speed bound, which the checkpoint carries: a resumed run
-    with ``shifting = "delta-plus"`` equals the uninterrupted one."""
-    shift = ["--set", 'resolution.shifting="delta-plus"']
-    r = slosh("run", *RUN, *shift, "--out", str(tmp_path / "ref"), "--quiet", "--set", "time.t_end=0.3")
-    assert r.returncode == 0, r.stderr
-    r = slosh("run", *RUN, *shift, "--out", str(tmp_path / "split"), "--quiet", "--set", "time.t_end=0.15",
-              "--set", "output.checkpoint_every=100")
-    assert r.returncode == 0, r.stderr
-    r = slosh("resume", str(tmp_path / "split"), "--quiet", "--set", "time.t_end=0.3")
-    assert r.returncode == 0, r.stderr
-    assert_identical(probes(tmp_path / "split"), probes(tmp_path / "ref"))
 
 
 def _start(tmp_path, *extra):
