@@ -14,7 +14,7 @@ MEASURED_EFFICIENCY_US = {3: (7.5, 1.05), 2: (5.6, 1.5)}
 
 #: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
 #: delta-plus` against `--shifting none`, one thread, the same run; README, Validation)
-SHIFTING_COST = {2: 1.10, 3: 1.11}
+SHIFTING_COST = {2: 1.09, 3: 1.11}
 
 #: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
 PAPER_TABLE2 = {

@@ -546,8 +546,9 @@ def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam,
     ``lam[i]``: the smallest eigenvalue of sum_j (r_j - r_i) (x) grad_i W_ij V_j over the fluid
     and boundary particles (1 inside the fluid, about 0.5 on a flat free surface, 0.7-0.9
     one layer under it); ``dsh[i]`` = -sum_j [1 + R (W_ij / W(dr))^4] grad_i W_ij V_j, R = 0.2,
-    the shift direction before its scale. The boundary particles complete the support, so
-    nobody is shifted into a wall; they count with particle i's volume, else compressed water next to a wall would be shifted off it.
+    the shift direction before its scale. The boundary particles complete the support, so a
+    wall does not read as a free surface and the shift along it is that of full support; they
+    count with particle i's volume, else compressed water next to a wall would be pushed off it.
     """
     r2max = 4.0 * prm.h * prm.h
     for i in prange(nstart.shape[0] - 1):
@@ -582,18 +583,24 @@ def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spr
             ox = oy = oz = 0.0
         else:
             near = lam[i] < lam_surface
-            gx = gy = gz = 0.0
             for k in range(nstart[i], nstart[i + 1]):
+                if near:
+                    break
                 j = nlist[k]
-                dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-                if r2 >= r2max or r2 == 0.0:
-                    continue
                 if lam[j] < lam_surface:
-                    near = True
-                f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j] * (lam[j] - lam[i])
-                gx += f * dx
-                gy += f * dy
-                gz += f * dz
+                    r2 = pair_vector(pos, i, pos, j)[3]
+                    near = 0.0 < r2 < r2max
+            gx = gy = gz = 0.0  # grad lambda, needed at the surface only
+            if near:
+                for k in range(nstart[i], nstart[i + 1]):
+                    j = nlist[k]
+                    dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
+                    if r2 >= r2max or r2 == 0.0:
+                        continue
+                    f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j] * (lam[j] - lam[i])
+                    gx += f * dx
+                    gy += f * dy
+                    gz += f * dz
             # each wall within 2h: the wall-normal part removed (from the surface normal too)
             nx, ny, nz = -gx, -gy, -gz
             for w in range(normals.shape[0]):

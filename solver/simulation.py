@@ -252,9 +252,8 @@ class Simulation:
         t0 = time.perf_counter()
         p, n = self.p, self.n
         self.pos_s[:n] = p.pos
-        self.vel_s[:n] = p.vel
         self.vol_s[:n] = p.vol
-        self.exchange_state(self.pos_s, self.vel_s, self.vol_s)
+        self.exchange_ghosts(self.pos_s, self.vol_s)
         physics.shifting_field(self.pos_s, self.vol_s, self.ff_start, self.ff_list, self.wall_pos, self.fw_start,
                                self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
         self.exchange_ghosts(self.lam)
