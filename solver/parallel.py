@@ -125,6 +125,7 @@ class DistributedSimulation(Simulation):
         s, lst = neighbour_lists(base, sorted_base, self.cell_start, self.grid, self.radius, False)
         self.ff_start, self.ff_list = _drop_self(s, perm[lst])
         self.fw_start, self.fw_list = neighbour_lists(base, self.wall_pos, self.wall_start, self.grid, self.radius, False)
+        self._alloc_support()
         self.rebuilds += 1
 
     # ---- halo exchange ----------------------------------------------------------

@@ -19,6 +19,14 @@ from solver.kernels import kernel_f, kernel_w
 from solver.neighbours import cell_coords
 from solver.riemann import limit, riemann
 
+#: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
+#: run is detected from its non-finite values, so those must survive), and numpy's error model
+#: (no zero-division check per division). The results stay a function of the neighbour-list
+#: order alone, so runs on any number of ranks and restarts stay bit-identical.
+PAIR_FASTMATH = frozenset()
+pair_kernel = njit(cache=True, parallel=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
+serial_pair_kernel = njit(cache=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
+
 #: "riemann-lowdiss" wall: the impedance rho c0 du/2 is scaled by min(K du, c0)/c0
 WALL_LOWDISS_K = 30.0
 
@@ -51,6 +59,26 @@ def pair_vector(pa, i, pb, j):
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
+@pair_kernel
+def within_support(pa, pb, start, lst, r2max, out, end):
+    """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
+    ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
+    in list order: written to ``out[start[i]:end[i]]``.
+
+    Called once per stage, so that the pair kernels of the stage visit only the pairs that
+    interact (with the skin, about 40 % of the entries do not).
+    """
+    for i in prange(start.shape[0] - 1):
+        c = start[i]
+        for k in range(start[i], start[i + 1]):
+            j = lst[k]
+            dx, dy, dz, r2 = pair_vector(pa, i, pb, j)
+            if r2 < r2max:
+                out[c] = j
+                c += 1
+        end[i] = c
+
+
 @njit(cache=True, parallel=True)
 def eos(vol, mass, rho0, c0, rho, p):
     """rho = m / V and p = c0^2 (rho - rho0), eq. (2) and (6)."""
@@ -81,19 +109,17 @@ def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
     return m00 + dx * gx, m01 + dx * gy, m02 + dx * gz, m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
 
 
-@njit(cache=True, parallel=True)
-def gradients(pos, vel, vol, p, nstart, nlist, prm, gradp, gradu, mut):
-    """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7)."""
-    r2max = 4.0 * prm.h * prm.h
+@pair_kernel
+def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
+    """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7), over
+    the pairs within the support (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``)."""
     for i in prange(nstart.shape[0] - 1):
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         bp0 = bp1 = bp2 = 0.0
         bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
-        for k in range(nstart[i], nstart[i + 1]):
+        for k in range(nstart[i], nend[i]):
             j = nlist[k]
             dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-            if r2 >= r2max:
-                continue
             # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
             f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
             gx, gy, gz = f * dx, f * dy, f * dz
@@ -166,17 +192,16 @@ def viscous_pair(i, j, dx, dy, dz, r2, vel, mut, mu):
     return mij * pij
 
 
-@njit(cache=True, parallel=True)
-def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nlist, prm, dudt, dvdt):
-    """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt."""
-    r2max = 4.0 * prm.h * prm.h
+@pair_kernel
+def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
+    """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``)."""
     for i in prange(nstart.shape[0] - 1):
         ax = ay = az = 0.0
         dv = 0.0
-        for k in range(nstart[i], nstart[i + 1]):
+        for k in range(nstart[i], nend[i]):
             j = nlist[k]
             dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-            if r2 >= r2max or r2 == 0.0:
+            if r2 == 0.0:
                 continue
             r = math.sqrt(r2)
             ex, ey, ez = dx / r, dy / r, dz / r
@@ -257,8 +282,9 @@ def wall_pressure(p, rho, gradp, i, fx, fy, fz, nx, ny, nz, dx, dy, dz):
     return p + 0.5 * (gd - gn * dn + rho * (fx * nx + fy * ny + fz * nz) * dn)
 
 
-@njit(cache=True, parallel=True)
-def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wlist, prm, frame, dudt, dvdt):
+@pair_kernel
+def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wend, wlist, prm, frame, dudt,
+                dvdt):
     """Fluid-wall interactions with fixed boundary particles (free slip).
 
     The wall state mirrors particle i about the wall plane of the boundary particle
@@ -282,7 +308,7 @@ def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wst
         fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
         ax = ay = az = 0.0
         dv = 0.0
-        for k in range(wstart[i], wstart[i + 1]):
+        for k in range(wstart[i], wend[i]):
             w = wlist[k]
             ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
                                                                prm, fx, fy, fz, r2max, i, w)
@@ -335,7 +361,7 @@ def wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, fx, f
     return True, pe, ue, ul, un, uw, ex, ey, ez, gw
 
 
-@njit(cache=True)
+@serial_pair_kernel
 def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wlist, prm, frame,
               map_start, map_point, map_weight, plane_normals, plane_offsets, plane_start, plane_points, points,
               t1, t2, scale, dr, reach, strength, quantum, out):
@@ -385,7 +411,7 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
                     out[c] += _quantize(wgt * scale[c] * f * inv_q, big)
 
 
-@njit(cache=True)
+@serial_pair_kernel
 def uniform_wall_load(wpos, wnrm, woff, wvol, sel, pts, vol, prm, out):
     """Normal load of each boundary particle ``sel[k]`` from fluid points ``pts`` (volume ``vol``)
     at rest in a uniform unit pressure and no body force: ``wall_load``'s pair sum with the
@@ -539,7 +565,7 @@ def _shift_sums(acc, pos, i, pb, vb, own, start, lst, prm, r2max, w_dr):
     return m00, m01, m02, m11, m12, m22, tx, ty, tz
 
 
-@njit(cache=True, parallel=True)
+@pair_kernel
 def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh):
     """First pass of the particle shifting of delta+-SPH (Sun, Colagrossi, Marrone & Zhang 2017).
 
@@ -562,7 +588,7 @@ def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam,
         dsh[i, 2] = -tz
 
 
-@njit(cache=True, parallel=True)
+@pair_kernel
 def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spray, normals, offsets, out):
     """Second pass: the shift dr_i = scale dsh_i (``shifting_field``), scale = CFL Ma (2h)^2.
 

@@ -55,7 +55,7 @@ class Diagnostics:
 @dataclass
 class PhaseTimes:
     seconds: dict = field(default_factory=lambda: dict.fromkeys(
-        ("neighbours", "halo", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "shifting",
+        ("neighbours", "halo", "support", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "shifting",
          "probes", "diagnostics"), 0.0))
 
     def add(self, name: str, t0: float) -> float:
@@ -181,8 +181,15 @@ class Simulation:
         self.cell_start = cell_starts(cells, self.grid.ncells)
         self.ff_start, self.ff_list = neighbour_lists(self.ref, self.ref, self.cell_start, self.grid, self.radius, True)
         self.fw_start, self.fw_list = neighbour_lists(self.ref, self.wall_pos, self.wall_start, self.grid, self.radius, False)
+        self._alloc_support()
         self.rebuilds += 1
         self.times.add("neighbours", t0)
+
+    def _alloc_support(self) -> None:
+        """The stage's lists of the pairs within the support (``physics.within_support``), in
+        the Verlet lists' segments: particle i's from ``ff_start[i]`` to ``ff_end[i]``."""
+        self.ff_in, self.ff_end = np.empty_like(self.ff_list), np.empty(len(self.ff_start) - 1, dtype=np.int64)
+        self.fw_in, self.fw_end = np.empty_like(self.fw_list), np.empty(len(self.fw_start) - 1, dtype=np.int64)
 
     def _needs_rebuild(self, umax: float) -> bool:
         skin = self.radius - 2.0 * self.case.h
@@ -201,18 +208,23 @@ class Simulation:
         t0 = time.perf_counter()
         self.exchange_state(pos, vel, vol)
         t0 = tm.add("halo", t0)
+        r2 = 4.0 * prm.h * prm.h
+        physics.within_support(pos, pos, self.ff_start, self.ff_list, r2, self.ff_in, self.ff_end)
+        physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, r2, self.fw_in, self.fw_end)
+        t0 = tm.add("support", t0)
         physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
-        physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_list, prm, self.gradp, self.gradu, self.mut)
+        physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_end, self.ff_in, prm, self.gradp, self.gradu,
+                          self.mut)
         t0 = tm.add("gradients", t0)
         self.exchange_gradients()
         t0 = tm.add("halo", t0)
         physics.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
-                             self.ff_start, self.ff_list, prm, self.dudt, self.dvdt)
+                             self.ff_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
-        physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm, self.wall_off,
-                            self.wall_vol,
-                            self.fw_start, self.fw_list, prm, frame, self.dudt, self.dvdt)
+        physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
+                            self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,
+                            self.dvdt)
         t0 = tm.add("fluid_wall", t0)
         physics.wall_repulsion(pos, self.tank.normals, self.tank.offsets, *self.repulsion, self.dudt)
         physics.body_forces(pos, vel, frame, prm.dims, self.dudt)

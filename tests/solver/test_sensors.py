@@ -117,7 +117,7 @@ def test_wall_load_probes_add_up_to_the_force_the_wall_applies(wall):
     n = sim.n
     dudt, dvdt = np.zeros((n, 3)), np.zeros(n)
     physics.wall_forces(sim.p.pos, sim.p.vel, sim.p.vol, sim.rho[:n], sim.pres[:n], sim.gradp, sim.gradu, sim.wall_pos,
-                        sim.wall_nrm, sim.wall_off, sim.wall_vol, s, lst, sim.prm, sim.frame(sim.t), dudt, dvdt)
+                        sim.wall_nrm, sim.wall_off, sim.wall_vol, s, s[1:], lst, sim.prm, sim.frame(sim.t), dudt, dvdt)
     physics.wall_repulsion(sim.p.pos, np.array([[0.0, -1.0, 0.0]]), np.array([-3.22]), *sim.repulsion, dudt)
     force = -float(np.sum(sim.p.mass * dudt[:, 1]))  # on the wall, along its outward normal +y [N/m]
     assert force > 0

@@ -66,7 +66,7 @@ def _floor_push(wall: str, un: float, c0: float = 20.0) -> float:
     vel = np.array([[0.0, 0.0, -un]])
     dudt, dvdt = np.zeros((1, 3)), np.zeros(1)
     wall_forces(pos, vel, np.full(1, dr * dr), np.full(1, 1000.0), np.zeros(1), np.zeros((1, 3)), np.zeros((1, 9)),
-                wpos, wnrm, np.zeros(nw), np.full(nw, dr * dr), np.array([0, nw]), np.arange(nw), prm, np.zeros(15),
+                wpos, wnrm, np.zeros(nw), np.full(nw, dr * dr), np.array([0, nw]), np.array([nw]), np.arange(nw), prm, np.zeros(15),
                 dudt, dvdt)
     return float(dudt[0, 2])
 
