@@ -23,7 +23,7 @@ from solver.riemann import limit, riemann
 #: run is detected from its non-finite values, so those must survive), and numpy's error model
 #: (no zero-division check per division). The results stay a function of the neighbour-list
 #: order alone, so runs on any number of ranks and restarts stay bit-identical.
-PAIR_FASTMATH = frozenset()
+PAIR_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 pair_kernel = njit(cache=True, parallel=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 serial_pair_kernel = njit(cache=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 
