@@ -7,14 +7,16 @@ from solver.compressibility import limits
 from solver.initial import initial_particles
 from solver.scaling import Froude
 
-#: CPU-efficiency [us] measured by `slosh bench` on this project's reference machine kind
-#: (2 cores, Intel Xeon, numba threads, 2026-12-12): 3D at h/dr 1.05, 2D at h/dr 1.5.
-#: The cost scales with the neighbour count, (h/dr)^dims.
-MEASURED_EFFICIENCY_US = {3: (7.5, 1.05), 2: (5.6, 1.5)}
+#: CPU-efficiency [us] measured by `slosh bench --particles 100000 --steps 10 --dims D --h-over-dr X`
+#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-17, the fast-math pair kernels over the
+#: pairs within the support), at each dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with
+#: the neighbour count, (h/dr)^dims. (Before, Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05,
+#: 5.6 us 2D at 1.5; this host runs the earlier kernels about 1.5x slower.)
+MEASURED_EFFICIENCY_US = {3: (31.7, 1.5), 2: (13.4, 2.0)}
 
 #: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
-#: delta-plus` against `--shifting none`, one thread, the same run; README, Validation)
-SHIFTING_COST = {2: 1.09, 3: 1.11}
+#: delta-plus` against `--shifting none`, the runs above: 34.3 / 31.7 us and 14.5 / 13.4 us)
+SHIFTING_COST = {2: 1.08, 3: 1.08}
 
 #: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
 PAPER_TABLE2 = {
