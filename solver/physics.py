@@ -17,7 +17,7 @@ from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
 from solver.neighbours import cell_coords
-from solver.riemann import limit, riemann
+from solver.riemann import limit, limit_pair, riemann
 
 #: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
 #: run is detected from its non-finite values, so those must survive), and numpy's error model
@@ -168,8 +168,10 @@ def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
 def muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
     """MUSCL left/right states at the pair midpoint: (pL, uL, pR, uR) along e."""
     dpc = p[j] - p[i]
-    pl = p[i] + 0.5 * limit(lim, gradp[i, 0] * dx + gradp[i, 1] * dy + gradp[i, 2] * dz, dpc)
-    pr = p[j] - 0.5 * limit(lim, gradp[j, 0] * dx + gradp[j, 1] * dy + gradp[j, 2] * dz, dpc)
+    si, sj = limit_pair(lim, gradp[i, 0] * dx + gradp[i, 1] * dy + gradp[i, 2] * dz,
+                        gradp[j, 0] * dx + gradp[j, 1] * dy + gradp[j, 2] * dz, dpc)
+    pl = p[i] + 0.5 * si
+    pr = p[j] - 0.5 * sj
     ui = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
     uj = vel[j, 0] * ex + vel[j, 1] * ey + vel[j, 2] * ez
     gi = gj = 0.0  # e^T (grad u) d for i and j
@@ -178,17 +180,18 @@ def muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
         gi += ea * (gradu[i, 3 * a] * dx + gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
         gj += ea * (gradu[j, 3 * a] * dx + gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
     duc = uj - ui
-    ul = ui + 0.5 * limit(lim, gi, duc)
-    ur = uj - 0.5 * limit(lim, gj, duc)
+    si, sj = limit_pair(lim, gi, gj, duc)
+    ul = ui + 0.5 * si
+    ur = uj - 0.5 * sj
     return pl, ul, pr, ur, ui
 
 
 @njit(cache=True, inline="always")
-def viscous_pair(i, j, dx, dy, dz, r2, vel, mut, mu):
-    """(mu + mu_ij^T) pi_ij of eq. (7), with pi_ij = u_ij . r_ij / |r_ij|^2."""
+def viscous_pair(i, j, dx, dy, dz, inv_r2, vel, mut, mu):
+    """(mu + mu_ij^T) pi_ij of eq. (7), with pi_ij = u_ij . r_ij / |r_ij|^2 (``inv_r2`` = 1/|r_ij|^2)."""
     a, b = mut[i], mut[j]
     mij = mu + (2.0 * a * b / (a + b) if a + b > 0.0 else 0.0)
-    pij = -((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy + (vel[i, 2] - vel[j, 2]) * dz) / r2
+    pij = -((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy + (vel[i, 2] - vel[j, 2]) * dz) * inv_r2
     return mij * pij
 
 
@@ -204,13 +207,14 @@ def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, 
             if r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            ex, ey, ez = dx / r, dy / r, dz / r
+            inv_r = 1.0 / r
+            ex, ey, ez = dx * inv_r, dy * inv_r, dz * inv_r
             # |grad_i W| V_j; grad_i W = gw e
             gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * vol[j]
             pl, ul, pr, ur, ui = muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, prm.limiter)
             pe, ue = riemann(prm.riemann, pl, ul, rho[i], pr, ur, rho[j], prm.c0)
             # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j
-            visc = prm.kvisc * viscous_pair(i, j, dx, dy, dz, r2, vel, mut, prm.mu)
+            visc = prm.kvisc * viscous_pair(i, j, dx, dy, dz, inv_r * inv_r, vel, mut, prm.mu)
             s = -2.0 * pe + visc
             ax += s * gw * ex
             ay += s * gw * ey

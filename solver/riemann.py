@@ -21,6 +21,30 @@ def limit(kind, a, b):
 
 
 @njit(cache=True, inline="always")
+def limit_pair(kind, a1, a2, b):
+    """``limit(kind, a1, b)`` and ``limit(kind, a2, b)`` (the two sides of a pair share the central
+    difference ``b``), with one division instead of two: 1/(d1 d2) gives both 1/d1 and 1/d2."""
+    if kind == 3:
+        return 0.0, 0.0
+    if kind == 0:
+        return limit(0, a1, b), limit(0, a2, b)
+    on1, on2 = a1 * b > 0.0, a2 * b > 0.0
+    if kind == 1:  # van Leer: 2 a b / (a + b)
+        n1, n2 = 2.0 * a1 * b, 2.0 * a2 * b
+        d1, d2 = a1 + b, a2 + b
+    else:  # van Albada: a b (a + b) / (a^2 + b^2)
+        n1, n2 = a1 * b * (a1 + b), a2 * b * (a2 + b)
+        d1, d2 = a1 * a1 + b * b, a2 * a2 + b * b
+    d1 = d1 if on1 else 1.0
+    d2 = d2 if on2 else 1.0
+    den = d1 * d2
+    if not (1e-280 < abs(den) < 1e280):  # the product near under- or overflow: two divisions
+        return (n1 / d1 if on1 else 0.0), (n2 / d2 if on2 else 0.0)
+    inv = 1.0 / den
+    return (n1 * d2 * inv if on1 else 0.0), (n2 * d1 * inv if on2 else 0.0)
+
+
+@njit(cache=True, inline="always")
 def riemann(kind, pL, uL, rhoL, pR, uR, rhoR, c0):
     """Interface pressure P_E and normal velocity U_E (linearized acoustic solver).
 

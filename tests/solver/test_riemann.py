@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from solver.names import LIMITERS, RIEMANN_SOLVERS
-from solver.riemann import limit, riemann
+from solver.riemann import limit, limit_pair, riemann
 
 C0, RHO = 40.0, 1000.0
 
@@ -66,3 +66,18 @@ def test_limiter_is_tvd(limiter):
             assert abs(s) <= 2 * min(abs(a), abs(b)) + 1e-12
     if limiter != "first-order":
         assert limit(k, 2.0, 2.0) == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("limiter", sorted(LIMITERS))
+def test_limit_pair_is_two_limits(limiter):
+    """The pair kernels' ``limit_pair`` (one division for both sides) equals two calls of
+    ``limit`` to round-off, extrema, equal slopes and scales from 1e-150 to 1e150 included."""
+    k = LIMITERS[limiter]
+    rng = np.random.default_rng(3)
+    cases = [tuple(x) for x in rng.uniform(-5, 5, (500, 3))]
+    cases += [(0.0, 1.0, 1.0), (1.0, -1.0, 1.0), (2.0, 2.0, 2.0), (-3.0, 1.0, 0.0)]
+    cases += [tuple(s * x for x in rng.uniform(-5, 5, 3)) for s in (1e-150, 1e-100, 1e100, 1e150)]
+    for a1, a2, b in cases:
+        s1, s2 = limit_pair(k, a1, a2, b)
+        assert s1 == pytest.approx(limit(k, a1, b), rel=1e-12, abs=0.0)
+        assert s2 == pytest.approx(limit(k, a2, b), rel=1e-12, abs=0.0)
