@@ -65,8 +65,9 @@ def within_support(pa, pb, start, lst, r2max, out, end):
     ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
     in list order: written to ``out[start[i]:end[i]]``.
 
-    Called once per stage, so that the pair kernels of the stage visit only the pairs that
-    interact (with the skin, about 40 % of the entries do not).
+    Called once per step with the step's reach (2h plus the displacement bound), so that the
+    pair kernels visit only the pairs that can interact during the step (of the skin lists'
+    entries about 40 % cannot); the kernels still test the support (``kernel_f`` is zero beyond it).
     """
     for i in prange(start.shape[0] - 1):
         c = start[i]
@@ -112,7 +113,8 @@ def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
 @pair_kernel
 def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
     """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7), over
-    the pairs within the support (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``)."""
+    the pairs of the step (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
+    pair beyond the support adds exact zeros (``kernel_f`` is 0 there)."""
     for i in prange(nstart.shape[0] - 1):
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         bp0 = bp1 = bp2 = 0.0
@@ -198,13 +200,14 @@ def viscous_pair(i, j, dx, dy, dz, inv_r2, vel, mut, mu):
 @pair_kernel
 def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
     """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``)."""
+    r2max = 4.0 * prm.h * prm.h
     for i in prange(nstart.shape[0] - 1):
         ax = ay = az = 0.0
         dv = 0.0
         for k in range(nstart[i], nend[i]):
             j = nlist[k]
             dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-            if r2 == 0.0:
+            if r2 >= r2max or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
             inv_r = 1.0 / r

@@ -27,6 +27,13 @@ from solver.neighbours import Grid, cell_starts, neighbour_lists, sort_order
 #: closest approach of a particle to a wall plane [dr]
 WALL_MARGIN = 0.05
 
+#: the step's pair lists (physics.within_support) reach this much beyond 2h + the displacement bound [h]
+SUPPORT_MARGIN = 0.02
+#: beyond this reach past 2h [h] the pair lists are made exact at every stage instead of once per step
+#: (slosh bench: one list per step 3D 24.8 -> 20.4 us in calm flow; dam-break-2d, reach about 0.5 h,
+#: 8 % slower than a list per stage)
+STEP_LIST_MAX_REACH = 0.05
+
 #: physics.shifting: free surface below the first lambda (with the particles within the kernel
 #: of it: shifted along the surface only; Sun et al. 2017), spray below the second (not shifted)
 SHIFT_LAMBDA_SURFACE = 0.75
@@ -186,8 +193,9 @@ class Simulation:
         self.times.add("neighbours", t0)
 
     def _alloc_support(self) -> None:
-        """The stage's lists of the pairs within the support (``physics.within_support``), in
-        the Verlet lists' segments: particle i's from ``ff_start[i]`` to ``ff_end[i]``."""
+        """The step's lists of the pairs that can come within the support during the step
+        (``physics.within_support``, once per step), in the Verlet lists' segments: particle i's
+        from ``ff_start[i]`` to ``ff_end[i]``."""
         self.ff_in, self.ff_end = np.empty_like(self.ff_list), np.empty(len(self.ff_start) - 1, dtype=np.int64)
         self.fw_in, self.fw_end = np.empty_like(self.fw_list), np.empty(len(self.fw_start) - 1, dtype=np.int64)
 
@@ -208,10 +216,13 @@ class Simulation:
         t0 = time.perf_counter()
         self.exchange_state(pos, vel, vol)
         t0 = tm.add("halo", t0)
-        r2 = 4.0 * prm.h * prm.h
-        physics.within_support(pos, pos, self.ff_start, self.ff_list, r2, self.ff_in, self.ff_end)
-        physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, r2, self.fw_in, self.fw_end)
-        t0 = tm.add("support", t0)
+        if self.support_r2 is not None:  # every stage, or the step's first only (see advance)
+            physics.within_support(pos, pos, self.ff_start, self.ff_list, self.support_r2, self.ff_in, self.ff_end)
+            physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, self.support_r2, self.fw_in,
+                                   self.fw_end)
+            if not self.support_every_stage:
+                self.support_r2 = None
+            t0 = tm.add("support", t0)
         physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
         physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_end, self.ff_in, prm, self.gradp, self.gradu,
@@ -235,6 +246,15 @@ class Simulation:
         if self._needs_rebuild(umax):
             self.rebuild()
         p, dt, n = self.p, self.dt, self.n
+        # the pairs the step's stages can meet: within 2h of each other at some stage means within
+        # 2h + 2 x 1.5 umax dt at the step's start (the displacement bound of _needs_rebuild), plus
+        # SUPPORT_MARGIN h for the accelerations of a step that starts from rest. One list for the
+        # step while that reach is short; in fast flow an exact list at every stage costs less
+        # than the kernels' visits to the pairs beyond 2h
+        reach = SUPPORT_MARGIN * self.case.h + 3.0 * umax * dt
+        self.support_every_stage = reach > STEP_LIST_MAX_REACH * self.case.h
+        h2 = 2.0 * self.case.h
+        self.support_r2 = h2 * h2 if self.support_every_stage else (h2 + reach) ** 2
         self.pos_s[:n] = p.pos
         self.vel_s[:n] = p.vel
         self.vol_s[:n] = p.vol
