@@ -65,9 +65,10 @@ def within_support(pa, pb, start, lst, r2max, out, end):
     ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
     in list order: written to ``out[start[i]:end[i]]``.
 
-    Called once per step with the step's reach (2h plus the displacement bound), so that the
-    pair kernels visit only the pairs that can interact during the step (of the skin lists'
-    entries about 40 % cannot); the kernels still test the support (``kernel_f`` is zero beyond it).
+    Called once per step with the step's reach (2h plus the displacement bound), or at every
+    stage with 2h in fast flow (``Simulation.advance``), so that the pair kernels visit only the
+    pairs that can interact (of the skin lists' entries about 40 % cannot); the kernels still
+    test the support (``kernel_f`` is zero beyond it).
     """
     for i in prange(start.shape[0] - 1):
         c = start[i]
@@ -113,7 +114,7 @@ def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
 @pair_kernel
 def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
     """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7), over
-    the pairs of the step (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
+    the stage's pairs (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
     pair beyond the support adds exact zeros (``kernel_f`` is 0 there)."""
     for i in prange(nstart.shape[0] - 1):
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0

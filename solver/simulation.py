@@ -193,9 +193,9 @@ class Simulation:
         self.times.add("neighbours", t0)
 
     def _alloc_support(self) -> None:
-        """The step's lists of the pairs that can come within the support during the step
-        (``physics.within_support``, once per step), in the Verlet lists' segments: particle i's
-        from ``ff_start[i]`` to ``ff_end[i]``."""
+        """The pair lists of the stages (``physics.within_support``: once per step or at every
+        stage, see ``advance``), in the Verlet lists' segments: particle i's from ``ff_start[i]``
+        to ``ff_end[i]``."""
         self.ff_in, self.ff_end = np.empty_like(self.ff_list), np.empty(len(self.ff_start) - 1, dtype=np.int64)
         self.fw_in, self.fw_end = np.empty_like(self.fw_list), np.empty(len(self.fw_start) - 1, dtype=np.int64)
 
@@ -209,19 +209,19 @@ class Simulation:
         q, dq, ddq = self.motion(t)
         return frame_kinematics(q, dq, ddq, self.case.fluid.g, self.pivot)
 
-    def rhs(self, pos, vel, vol, t: float) -> None:
-        """du/dt and dV/dt of eq. (6) at state (pos, vel, vol) into self.dudt, self.dvdt."""
+    def rhs(self, pos, vel, vol, t: float, support_r2: float | None) -> None:
+        """du/dt and dV/dt of eq. (6) at state (pos, vel, vol) into self.dudt, self.dvdt; with
+        ``support_r2`` the pair lists are first remade from this state (``physics.within_support``),
+        without they are those of an earlier stage of the step."""
         prm, tm = self.prm, self.times
         frame = self.frame(t)
         t0 = time.perf_counter()
         self.exchange_state(pos, vel, vol)
         t0 = tm.add("halo", t0)
-        if self.support_r2 is not None:  # every stage, or the step's first only (see advance)
-            physics.within_support(pos, pos, self.ff_start, self.ff_list, self.support_r2, self.ff_in, self.ff_end)
-            physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, self.support_r2, self.fw_in,
+        if support_r2 is not None:
+            physics.within_support(pos, pos, self.ff_start, self.ff_list, support_r2, self.ff_in, self.ff_end)
+            physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, support_r2, self.fw_in,
                                    self.fw_end)
-            if not self.support_every_stage:
-                self.support_r2 = None
             t0 = tm.add("support", t0)
         physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
@@ -252,9 +252,9 @@ class Simulation:
         # step while that reach is short; in fast flow an exact list at every stage costs less
         # than the kernels' visits to the pairs beyond 2h
         reach = SUPPORT_MARGIN * self.case.h + 3.0 * umax * dt
-        self.support_every_stage = reach > STEP_LIST_MAX_REACH * self.case.h
+        every_stage = reach > STEP_LIST_MAX_REACH * self.case.h
         h2 = 2.0 * self.case.h
-        self.support_r2 = h2 * h2 if self.support_every_stage else (h2 + reach) ** 2
+        support_r2 = h2 * h2 if every_stage else (h2 + reach) ** 2
         self.pos_s[:n] = p.pos
         self.vel_s[:n] = p.vel
         self.vol_s[:n] = p.vol
@@ -263,7 +263,8 @@ class Simulation:
         self.acc_vol[:] = p.vol
         t_stage = (0.0, 0.5, 0.5, 1.0)
         for s in range(4):
-            self.rhs(self.pos_s, self.vel_s, self.vol_s, self.t + t_stage[s] * dt)
+            self.rhs(self.pos_s, self.vel_s, self.vol_s, self.t + t_stage[s] * dt,
+                     support_r2 if s == 0 or every_stage else None)
             t0 = time.perf_counter()
             rk_stage(p.pos, p.vel, p.vol, self.pos_s, self.vel_s, self.vol_s, self.dudt, self.dvdt,
                      self.acc_pos, self.acc_vel, self.acc_vol, RK4_WEIGHTS[s], RK4_NEXT[s], dt)
