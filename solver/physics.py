@@ -59,26 +59,22 @@ def pair_vector(pa, i, pb, j):
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
-@pair_kernel
-def within_support(pa, pb, start, lst, r2max, out, end):
-    """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
-    ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
-    in list order: written to ``out[start[i]:end[i]]``.
+@njit(cache=True, inline="always")
+def plane_pair_vector(three, pa, i, pb, j):
+    """``pair_vector``; with ``three`` False (a 2D run, x = 0) d_x is 0 and x is never loaded."""
+    if three:
+        return pair_vector(pa, i, pb, j)
+    dy = pb[j, 1] - pa[i, 1]
+    dz = pb[j, 2] - pa[i, 2]
+    return 0.0, dy, dz, dy * dy + dz * dz
 
-    Called once per step with the step's reach (2h plus the displacement bound), or at every
-    stage with 2h in fast flow (``Simulation.advance``), so that the pair kernels visit only the
-    pairs that can interact (of the skin lists' entries about 40 % cannot); the kernels still
-    test the support (``kernel_f`` is zero beyond it).
-    """
-    for i in prange(start.shape[0] - 1):
-        c = start[i]
-        for k in range(start[i], start[i + 1]):
-            j = lst[k]
-            dx, dy, dz, r2 = pair_vector(pa, i, pb, j)
-            if r2 < r2max:
-                out[c] = j
-                c += 1
-        end[i] = c
+
+@njit(cache=True, inline="always")
+def dot3(three, a, i, x, y, z):
+    """a[i, 0:3] . (x, y, z); with ``three`` False a[i, 1:3] . (y, z) (x is 0 in 2D)."""
+    if three:
+        return a[i, 0] * x + a[i, 1] * y + a[i, 2] * z
+    return a[i, 1] * y + a[i, 2] * z
 
 
 @njit(cache=True, parallel=True)
@@ -106,82 +102,40 @@ def _inverse_sym3(a00, a01, a02, a11, a12, a22, dims):
 
 
 @njit(cache=True, inline="always")
+def _inverse_sym2(a11, a12, a22):
+    """``_inverse_sym3`` of the 2D matrix (a00 = 1, a01 = a02 = 0): its (1, 2) block."""
+    det = a11 * a22 - a12 * a12
+    if det < 0.05:
+        return 1.0, 0.0, 1.0
+    inv = 1.0 / det
+    return a22 * inv, -a12 * inv, a11 * inv
+
+
+@njit(cache=True, inline="always")
 def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
     """The six entries of sum d (x) g (symmetric) with one more pair added."""
     return m00 + dx * gx, m01 + dx * gy, m02 + dx * gz, m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
 
 
-@pair_kernel
-def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
-    """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7), over
-    the stage's pairs (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
-    pair beyond the support adds exact zeros (``kernel_f`` is 0 there)."""
-    for i in prange(nstart.shape[0] - 1):
-        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
-        bp0 = bp1 = bp2 = 0.0
-        bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
-        for k in range(nstart[i], nend[i]):
-            j = nlist[k]
-            dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-            # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
-            f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
-            gx, gy, gz = f * dx, f * dy, f * dz
-            m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
-            dp = p[j] - p[i]
-            bp0 += dp * gx
-            bp1 += dp * gy
-            bp2 += dp * gz
-            # unrolled per velocity component: scalars stay in registers (a per-particle
-            # scratch array in this loop allocated on every iteration)
-            du = vel[j, 0] - vel[i, 0]
-            bx0 += du * gx
-            bx1 += du * gy
-            bx2 += du * gz
-            du = vel[j, 1] - vel[i, 1]
-            by0 += du * gx
-            by1 += du * gy
-            by2 += du * gz
-            du = vel[j, 2] - vel[i, 2]
-            bz0 += du * gx
-            bz1 += du * gy
-            bz2 += du * gz
-        l00, l01, l02, l11, l12, l22 = _inverse_sym3(m00, m01, m02, m11, m12, m22, prm.dims)
-        gradp[i, 0] = l00 * bp0 + l01 * bp1 + l02 * bp2
-        gradp[i, 1] = l01 * bp0 + l11 * bp1 + l12 * bp2
-        gradp[i, 2] = l02 * bp0 + l12 * bp1 + l22 * bp2
-        gradu[i, 0] = l00 * bx0 + l01 * bx1 + l02 * bx2
-        gradu[i, 1] = l01 * bx0 + l11 * bx1 + l12 * bx2
-        gradu[i, 2] = l02 * bx0 + l12 * bx1 + l22 * bx2
-        gradu[i, 3] = l00 * by0 + l01 * by1 + l02 * by2
-        gradu[i, 4] = l01 * by0 + l11 * by1 + l12 * by2
-        gradu[i, 5] = l02 * by0 + l12 * by1 + l22 * by2
-        gradu[i, 6] = l00 * bz0 + l01 * bz1 + l02 * bz2
-        gradu[i, 7] = l01 * bz0 + l11 * bz1 + l12 * bz2
-        gradu[i, 8] = l02 * bz0 + l12 * bz1 + l22 * bz2
-        # ||D|| = sqrt(2 D:D), D = (grad u + grad u^T) / 2
-        dd = 0.0
-        for a in range(3):
-            for c in range(3):
-                s = 0.5 * (gradu[i, 3 * a + c] + gradu[i, 3 * c + a])
-                dd += s * s
-        mut[i] = prm.smag * math.sqrt(2.0 * dd)
-
-
 @njit(cache=True, inline="always")
-def muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
-    """MUSCL left/right states at the pair midpoint: (pL, uL, pR, uR) along e."""
+def muscl_pair(three, i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
+    """MUSCL left/right states at the pair midpoint: (pL, uL, pR, uR) along e (``three`` False:
+    2D, no x terms)."""
     dpc = p[j] - p[i]
-    si, sj = limit_pair(lim, gradp[i, 0] * dx + gradp[i, 1] * dy + gradp[i, 2] * dz,
-                        gradp[j, 0] * dx + gradp[j, 1] * dy + gradp[j, 2] * dz, dpc)
+    si, sj = limit_pair(lim, dot3(three, gradp, i, dx, dy, dz), dot3(three, gradp, j, dx, dy, dz), dpc)
     pl = p[i] + 0.5 * si
     pr = p[j] - 0.5 * sj
-    ui = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
-    uj = vel[j, 0] * ex + vel[j, 1] * ey + vel[j, 2] * ez
+    ui = dot3(three, vel, i, ex, ey, ez)
+    uj = dot3(three, vel, j, ex, ey, ez)
     gi = gj = 0.0  # e^T (grad u) d for i and j
-    for a in range(3):
+    for a in range(0 if three else 1, 3):
         ea = ex if a == 0 else (ey if a == 1 else ez)
-        gi += ea * (gradu[i, 3 * a] * dx + gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
-        gj += ea * (gradu[j, 3 * a] * dx + gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
+        if three:
+            gi += ea * (gradu[i, 3 * a] * dx + gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
+            gj += ea * (gradu[j, 3 * a] * dx + gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
+        else:
+            gi += ea * (gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
+            gj += ea * (gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
     duc = uj - ui
     si, sj = limit_pair(lim, gi, gj, duc)
     ul = ui + 0.5 * si
@@ -190,45 +144,165 @@ def muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
 
 
 @njit(cache=True, inline="always")
-def viscous_pair(i, j, dx, dy, dz, inv_r2, vel, mut, mu):
+def viscous_pair(three, i, j, dx, dy, dz, inv_r2, vel, mut, mu):
     """(mu + mu_ij^T) pi_ij of eq. (7), with pi_ij = u_ij . r_ij / |r_ij|^2 (``inv_r2`` = 1/|r_ij|^2)."""
     a, b = mut[i], mut[j]
     mij = mu + (2.0 * a * b / (a + b) if a + b > 0.0 else 0.0)
-    pij = -((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy + (vel[i, 2] - vel[j, 2]) * dz) * inv_r2
+    uy, uz = vel[i, 1] - vel[j, 1], vel[i, 2] - vel[j, 2]
+    if three:
+        pij = -((vel[i, 0] - vel[j, 0]) * dx + uy * dy + uz * dz) * inv_r2
+    else:
+        pij = -(uy * dy + uz * dz) * inv_r2
     return mij * pij
 
 
-@pair_kernel
-def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
-    """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``)."""
-    r2max = 4.0 * prm.h * prm.h
-    for i in prange(nstart.shape[0] - 1):
-        ax = ay = az = 0.0
-        dv = 0.0
-        for k in range(nstart[i], nend[i]):
-            j = nlist[k]
-            dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
-            if r2 >= r2max or r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            inv_r = 1.0 / r
-            ex, ey, ez = dx * inv_r, dy * inv_r, dz * inv_r
-            # |grad_i W| V_j; grad_i W = gw e
-            gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * vol[j]
-            pl, ul, pr, ur, ui = muscl_pair(i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, prm.limiter)
-            pe, ue = riemann(prm.riemann, pl, ul, rho[i], pr, ur, rho[j], prm.c0)
-            # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j
-            visc = prm.kvisc * viscous_pair(i, j, dx, dy, dz, inv_r * inv_r, vel, mut, prm.mu)
-            s = -2.0 * pe + visc
-            ax += s * gw * ex
-            ay += s * gw * ey
-            az += s * gw * ez
-            dv += (ue - ui) * gw
-        inv_rho = 1.0 / rho[i]
-        dudt[i, 0] = ax * inv_rho
-        dudt[i, 1] = ay * inv_rho
-        dudt[i, 2] = az * inv_rho
-        dvdt[i] = 2.0 * vol[i] * dv
+class PairKernels(NamedTuple):
+    """The fluid-fluid pair loops of one dimension, compiled apart (``pair_kernels``)."""
+
+    within_support: object
+    gradients: object
+    fluid_forces: object
+
+
+def pair_kernels(dims: int) -> PairKernels:
+    """The fluid-fluid pair loops compiled for ``dims``: in 2D (x = 0) no x component is loaded
+    or computed (each closure is its own numba function, the 2D and 3D ones cached apart)."""
+    three = dims == 3
+
+    @pair_kernel
+    def within_support(pa, pb, start, lst, r2max, out, end):
+        """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
+        ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
+        in list order: written to ``out[start[i]:end[i]]``.
+
+        Called once per step with the step's reach (2h plus the displacement bound), or at every
+        stage with 2h in fast flow (``Simulation.advance``), so that the pair kernels visit only the
+        pairs that can interact (of the skin lists' entries about 40 % cannot); the kernels still
+        test the support (``kernel_f`` is zero beyond it).
+        """
+        for i in prange(start.shape[0] - 1):
+            c = start[i]
+            for k in range(start[i], start[i + 1]):
+                j = lst[k]
+                dx, dy, dz, r2 = plane_pair_vector(three, pa, i, pb, j)
+                if r2 < r2max:
+                    out[c] = j
+                    c += 1
+            end[i] = c
+
+    @pair_kernel
+    def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
+        """Renormalized gradients of p and u, and the Smagorinsky viscosity mu_T of eq. (7), over
+        the stage's pairs (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
+        pair beyond the support adds exact zeros (``kernel_f`` is 0 there). In 2D the x row and
+        column of both gradients are 0."""
+        for i in prange(nstart.shape[0] - 1):
+            m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+            bp0 = bp1 = bp2 = 0.0
+            bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
+            for k in range(nstart[i], nend[i]):
+                j = nlist[k]
+                dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
+                # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
+                f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
+                # unrolled per component: scalars stay in registers (a per-particle scratch
+                # array in this loop allocated on every iteration)
+                gy, gz = f * dy, f * dz
+                dp = p[j] - p[i]
+                duy = vel[j, 1] - vel[i, 1]
+                duz = vel[j, 2] - vel[i, 2]
+                if three:
+                    gx = f * dx
+                    m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
+                    bp0 += dp * gx
+                    du = vel[j, 0] - vel[i, 0]
+                    bx0 += du * gx
+                    bx1 += du * gy
+                    bx2 += du * gz
+                    by0 += duy * gx
+                    bz0 += duz * gx
+                else:
+                    m11 += dy * gy
+                    m12 += dy * gz
+                    m22 += dz * gz
+                bp1 += dp * gy
+                bp2 += dp * gz
+                by1 += duy * gy
+                by2 += duy * gz
+                bz1 += duz * gy
+                bz2 += duz * gz
+            if three:
+                l00, l01, l02, l11, l12, l22 = _inverse_sym3(m00, m01, m02, m11, m12, m22, 3)
+                gradp[i, 0] = l00 * bp0 + l01 * bp1 + l02 * bp2
+                gradp[i, 1] = l01 * bp0 + l11 * bp1 + l12 * bp2
+                gradp[i, 2] = l02 * bp0 + l12 * bp1 + l22 * bp2
+                gradu[i, 0] = l00 * bx0 + l01 * bx1 + l02 * bx2
+                gradu[i, 1] = l01 * bx0 + l11 * bx1 + l12 * bx2
+                gradu[i, 2] = l02 * bx0 + l12 * bx1 + l22 * bx2
+                gradu[i, 3] = l00 * by0 + l01 * by1 + l02 * by2
+                gradu[i, 4] = l01 * by0 + l11 * by1 + l12 * by2
+                gradu[i, 5] = l02 * by0 + l12 * by1 + l22 * by2
+                gradu[i, 6] = l00 * bz0 + l01 * bz1 + l02 * bz2
+                gradu[i, 7] = l01 * bz0 + l11 * bz1 + l12 * bz2
+                gradu[i, 8] = l02 * bz0 + l12 * bz1 + l22 * bz2
+            else:
+                l11, l12, l22 = _inverse_sym2(m11, m12, m22)
+                gradp[i, 0] = 0.0
+                gradp[i, 1] = l11 * bp1 + l12 * bp2
+                gradp[i, 2] = l12 * bp1 + l22 * bp2
+                for c in range(4):
+                    gradu[i, c] = 0.0
+                gradu[i, 4] = l11 * by1 + l12 * by2
+                gradu[i, 5] = l12 * by1 + l22 * by2
+                gradu[i, 6] = 0.0
+                gradu[i, 7] = l11 * bz1 + l12 * bz2
+                gradu[i, 8] = l12 * bz1 + l22 * bz2
+            # ||D|| = sqrt(2 D:D), D = (grad u + grad u^T) / 2
+            dd = 0.0
+            for a in range(0 if three else 1, 3):
+                for c in range(0 if three else 1, 3):
+                    s = 0.5 * (gradu[i, 3 * a + c] + gradu[i, 3 * c + a])
+                    dd += s * s
+            mut[i] = prm.smag * math.sqrt(2.0 * dd)
+
+    @pair_kernel
+    def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
+        """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``)."""
+        r2max = 4.0 * prm.h * prm.h
+        for i in prange(nstart.shape[0] - 1):
+            ax = ay = az = 0.0
+            dv = 0.0
+            for k in range(nstart[i], nend[i]):
+                j = nlist[k]
+                dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
+                if r2 >= r2max or r2 == 0.0:
+                    continue
+                r = math.sqrt(r2)
+                inv_r = 1.0 / r
+                ex, ey, ez = dx * inv_r if three else 0.0, dy * inv_r, dz * inv_r
+                # |grad_i W| V_j; grad_i W = gw e
+                gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * vol[j]
+                pl, ul, pr, ur, ui = muscl_pair(three, i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, prm.limiter)
+                pe, ue = riemann(prm.riemann, pl, ul, rho[i], pr, ur, rho[j], prm.c0)
+                # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j
+                visc = prm.kvisc * viscous_pair(three, i, j, dx, dy, dz, inv_r * inv_r, vel, mut, prm.mu)
+                s = (-2.0 * pe + visc) * gw
+                if three:
+                    ax += s * ex
+                ay += s * ey
+                az += s * ez
+                dv += (ue - ui) * gw
+            inv_rho = 1.0 / rho[i]
+            dudt[i, 0] = ax * inv_rho
+            dudt[i, 1] = ay * inv_rho
+            dudt[i, 2] = az * inv_rho
+            dvdt[i] = 2.0 * vol[i] * dv
+
+    return PairKernels(within_support, gradients, fluid_forces)
+
+
+#: the pair loops by dims: ``PAIR_KERNELS[case.dims]``
+PAIR_KERNELS = {2: pair_kernels(2), 3: pair_kernels(3)}
 
 
 @njit(cache=True, inline="always")

@@ -89,6 +89,8 @@ class Simulation:
         self.case = case
         self.tank = case.tank_geometry()
         self.prm = make_params(case)
+        #: the fluid-fluid pair loops compiled for the case's dims (``physics.pair_kernels``)
+        self.pairs = physics.PAIR_KERNELS[case.dims]
         self.dt = case.dt
         self.motion = motion_from_case(case)
         self.pivot = np.array(case.motion.pivot, dtype=np.float64)
@@ -219,19 +221,19 @@ class Simulation:
         self.exchange_state(pos, vel, vol)
         t0 = tm.add("halo", t0)
         if support_r2 is not None:
-            physics.within_support(pos, pos, self.ff_start, self.ff_list, support_r2, self.ff_in, self.ff_end)
-            physics.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, support_r2, self.fw_in,
-                                   self.fw_end)
+            self.pairs.within_support(pos, pos, self.ff_start, self.ff_list, support_r2, self.ff_in, self.ff_end)
+            self.pairs.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, support_r2, self.fw_in,
+                                      self.fw_end)
             t0 = tm.add("support", t0)
         physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
-        physics.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_end, self.ff_in, prm, self.gradp, self.gradu,
-                          self.mut)
+        self.pairs.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_end, self.ff_in, prm, self.gradp,
+                             self.gradu, self.mut)
         t0 = tm.add("gradients", t0)
         self.exchange_gradients()
         t0 = tm.add("halo", t0)
-        physics.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
-                             self.ff_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
+        self.pairs.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
+                                self.ff_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
         physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
                             self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,
