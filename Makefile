@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench bench-peers clean
 
 install: $(STAMP)
 
@@ -31,6 +31,11 @@ test: install
 
 bench: install
 	$(BIN)/slosh bench --dims 3
+
+# slosh and PySPH 1.0b2 side by side (3D box and 2D dam break on one core, 36 min on a 2-core EPYC);
+# builds PySPH in bench-out/peers-venv first; prints "skipped: ..." when it cannot
+bench-peers: install
+	$(BIN)/python -m tests.bench.peers --python $(PYTHON)
 
 clean:
 	-$(BIN)/slosh down --data demo-stack
