@@ -9,6 +9,7 @@ named tuple; ``frame`` is the tank-frame kinematics array of ``FRAME_LAYOUT``.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -17,7 +18,7 @@ from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
 from solver.neighbours import cell_coords
-from solver.riemann import limit, limit_pair, riemann
+from solver.riemann import limit, limit_fraction, riemann, riemann_given
 
 #: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
 #: run is detected from its non-finite values, so those must survive), and numpy's error model
@@ -118,42 +119,28 @@ def _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz):
 
 
 @njit(cache=True, inline="always")
-def muscl_pair(three, i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, lim):
-    """MUSCL left/right states at the pair midpoint: (pL, uL, pR, uR) along e (``three`` False:
-    2D, no x terms)."""
-    dpc = p[j] - p[i]
-    si, sj = limit_pair(lim, dot3(three, gradp, i, dx, dy, dz), dot3(three, gradp, j, dx, dy, dz), dpc)
-    pl = p[i] + 0.5 * si
-    pr = p[j] - 0.5 * sj
-    ui = dot3(three, vel, i, ex, ey, ez)
-    uj = dot3(three, vel, j, ex, ey, ez)
-    gi = gj = 0.0  # e^T (grad u) d for i and j
-    for a in range(0 if three else 1, 3):
-        ea = ex if a == 0 else (ey if a == 1 else ez)
-        if three:
-            gi += ea * (gradu[i, 3 * a] * dx + gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
-            gj += ea * (gradu[j, 3 * a] * dx + gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
-        else:
-            gi += ea * (gradu[i, 3 * a + 1] * dy + gradu[i, 3 * a + 2] * dz)
-            gj += ea * (gradu[j, 3 * a + 1] * dy + gradu[j, 3 * a + 2] * dz)
-    duc = uj - ui
-    si, sj = limit_pair(lim, gi, gj, duc)
-    ul = ui + 0.5 * si
-    ur = uj - 0.5 * sj
-    return pl, ul, pr, ur, ui
+def quadratic(three, g, i, dx, dy, dz):
+    """d^T G d with G = ``g[i]`` (row-major 3x3, as gradu); in 2D (``three`` False) its (y, z) block."""
+    if three:
+        return (dx * (g[i, 0] * dx + g[i, 1] * dy + g[i, 2] * dz) + dy * (g[i, 3] * dx + g[i, 4] * dy + g[i, 5] * dz)
+                + dz * (g[i, 6] * dx + g[i, 7] * dy + g[i, 8] * dz))
+    return dy * (g[i, 4] * dy + g[i, 5] * dz) + dz * (g[i, 7] * dy + g[i, 8] * dz)
 
 
 @njit(cache=True, inline="always")
-def viscous_pair(three, i, j, dx, dy, dz, inv_r2, vel, mut, mu):
-    """(mu + mu_ij^T) pi_ij of eq. (7), with pi_ij = u_ij . r_ij / |r_ij|^2 (``inv_r2`` = 1/|r_ij|^2)."""
-    a, b = mut[i], mut[j]
-    mij = mu + (2.0 * a * b / (a + b) if a + b > 0.0 else 0.0)
-    uy, uz = vel[i, 1] - vel[j, 1], vel[i, 2] - vel[j, 2]
-    if three:
-        pij = -((vel[i, 0] - vel[j, 0]) * dx + uy * dy + uz * dz) * inv_r2
-    else:
-        pij = -(uy * dy + uz * dz) * inv_r2
-    return mij * pij
+def reciprocals(d1, d2, d3, d4, d5, d6, d7):
+    """1/d1 ... 1/d7 with one division (a product tree), or with seven where the product of all
+    seven lies outside 1e-280..1e280 in magnitude (it, or a partial product, may have under- or
+    overflowed)."""
+    p12, p34, p56 = d1 * d2, d3 * d4, d5 * d6
+    a, b = p12 * p34, p56 * d7
+    t = a * b
+    if not (1e-280 < abs(t) < 1e280):
+        return 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / d4, 1.0 / d5, 1.0 / d6, 1.0 / d7
+    inv = 1.0 / t
+    ia, ib = inv * b, inv * a  # 1/a, 1/b
+    i12, i34, i56 = ia * p34, ia * p12, ib * d7
+    return i12 * d2, i12 * d1, i34 * d4, i34 * d3, i56 * d6, i56 * d5, ib * p56
 
 
 class PairKernels(NamedTuple):
@@ -164,9 +151,14 @@ class PairKernels(NamedTuple):
     fluid_forces: object
 
 
-def pair_kernels(dims: int) -> PairKernels:
-    """The fluid-fluid pair loops compiled for ``dims``: in 2D (x = 0) no x component is loaded
-    or computed (each closure is its own numba function, the 2D and 3D ones cached apart)."""
+@functools.cache
+def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKernels:
+    """The fluid-fluid pair loops compiled for one scheme: ``dims``, and the ``Params`` codes of the
+    kernel, Riemann solver and limiter as constants (so ``fluid_forces`` meets no branch on them
+    per pair, and its divisions can share one). In 2D (x = 0) no x component is loaded or
+    computed. Each scheme's closures are numba functions of their own, cached apart (numba's
+    cache keys include the closure's values); a scheme compiles in about 3 s on first use.
+    ``Params`` still carries the codes: the loops use these constants instead."""
     three = dims == 3
 
     @pair_kernel
@@ -204,7 +196,7 @@ def pair_kernels(dims: int) -> PairKernels:
                 j = nlist[k]
                 dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
                 # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
-                f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
+                f = -kernel_f(kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
                 # unrolled per component: scalars stay in registers (a per-particle scratch
                 # array in this loop allocated on every iteration)
                 gy, gz = f * dy, f * dz
@@ -267,8 +259,15 @@ def pair_kernels(dims: int) -> PairKernels:
 
     @pair_kernel
     def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
-        """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``)."""
+        """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``).
+
+        MUSCL states along e = d / r at the pair midpoint, the limiters (homogeneous of degree 1)
+        taking the differences along d and their results scaled by 1/r; the pair's seven
+        divisions (four limited slopes, 1/r, the acoustic solver's 1/(rho_i + rho_j), the
+        harmonic mean of mu_T) share one (``reciprocals``).
+        """
         r2max = 4.0 * prm.h * prm.h
+        inv_h, inv_c0, lim = 1.0 / prm.h, 1.0 / prm.c0, limiter
         for i in prange(nstart.shape[0] - 1):
             ax = ay = az = 0.0
             dv = 0.0
@@ -278,19 +277,34 @@ def pair_kernels(dims: int) -> PairKernels:
                 if r2 >= r2max or r2 == 0.0:
                     continue
                 r = math.sqrt(r2)
-                inv_r = 1.0 / r
-                ex, ey, ez = dx * inv_r if three else 0.0, dy * inv_r, dz * inv_r
+                # MUSCL: left state from i, right from j, slopes limited against the central differences
+                dpc = p[j] - p[i]
+                n1, d1 = limit_fraction(lim, dot3(three, gradp, i, dx, dy, dz), dpc)
+                n2, d2 = limit_fraction(lim, dot3(three, gradp, j, dx, dy, dz), dpc)
+                vi, vj = dot3(three, vel, i, dx, dy, dz), dot3(three, vel, j, dx, dy, dz)  # u . d
+                duc = vj - vi
+                n3, d3 = limit_fraction(lim, quadratic(three, gradu, i, dx, dy, dz), duc)
+                n4, d4 = limit_fraction(lim, quadratic(three, gradu, j, dx, dy, dz), duc)
+                ma, mb = mut[i], mut[j]
+                msum = ma + mb
+                i1, i2, i3, i4, i_r, i_rho, i_m = reciprocals(d1, d2, d3, d4, r, rho[i] + rho[j],
+                                                              msum if msum > 0.0 else 1.0)
+                pl = p[i] + 0.5 * n1 * i1
+                pr = p[j] - 0.5 * n2 * i2
+                ui = vi * i_r
+                ul = ui + 0.5 * n3 * i3 * i_r
+                ur = (vj - 0.5 * n4 * i4) * i_r
+                pe, ue = riemann_given(solver, pl, ul, rho[i], pr, ur, rho[j], prm.c0, inv_c0, i_rho)
                 # |grad_i W| V_j; grad_i W = gw e
-                gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * vol[j]
-                pl, ul, pr, ur, ui = muscl_pair(three, i, j, ex, ey, ez, dx, dy, dz, vel, p, gradp, gradu, prm.limiter)
-                pe, ue = riemann(prm.riemann, pl, ul, rho[i], pr, ur, rho[j], prm.c0)
+                gw = -kernel_f(kernel, r * inv_h, prm.alpha, prm.h) * r * vol[j]
+                # eq. (7): (mu + mu_ij^T) pi_ij, pi_ij = u_ij . r_ij / r^2 = duc / r^2 (mu_T >= 0)
+                visc = prm.kvisc * (prm.mu + 2.0 * ma * mb * i_m) * duc * i_r * i_r
                 # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j
-                visc = prm.kvisc * viscous_pair(three, i, j, dx, dy, dz, inv_r * inv_r, vel, mut, prm.mu)
-                s = (-2.0 * pe + visc) * gw
+                s = (-2.0 * pe + visc) * gw * i_r  # along d
                 if three:
-                    ax += s * ex
-                ay += s * ey
-                az += s * ez
+                    ax += s * dx
+                ay += s * dy
+                az += s * dz
                 dv += (ue - ui) * gw
             inv_rho = 1.0 / rho[i]
             dudt[i, 0] = ax * inv_rho
@@ -299,10 +313,6 @@ def pair_kernels(dims: int) -> PairKernels:
             dvdt[i] = 2.0 * vol[i] * dv
 
     return PairKernels(within_support, gradients, fluid_forces)
-
-
-#: the pair loops by dims: ``PAIR_KERNELS[case.dims]``
-PAIR_KERNELS = {2: pair_kernels(2), 3: pair_kernels(3)}
 
 
 @njit(cache=True, inline="always")

@@ -21,27 +21,16 @@ def limit(kind, a, b):
 
 
 @njit(cache=True, inline="always")
-def limit_pair(kind, a1, a2, b):
-    """``limit(kind, a1, b)`` and ``limit(kind, a2, b)`` (the two sides of a pair share the central
-    difference ``b``), with one division instead of two: 1/(d1 d2) gives both 1/d1 and 1/d2."""
-    if kind == 3:
-        return 0.0, 0.0
+def limit_fraction(kind, a, b):
+    """``limit(kind, a, b)`` as (numerator, denominator), the denominator 1 where the limiter needs
+    no division: for a caller that shares one division among several fractions."""
+    if kind == 3 or a * b <= 0.0:
+        return 0.0, 1.0
     if kind == 0:
-        return limit(0, a1, b), limit(0, a2, b)
-    on1, on2 = a1 * b > 0.0, a2 * b > 0.0
-    if kind == 1:  # van Leer: 2 a b / (a + b)
-        n1, n2 = 2.0 * a1 * b, 2.0 * a2 * b
-        d1, d2 = a1 + b, a2 + b
-    else:  # van Albada: a b (a + b) / (a^2 + b^2)
-        n1, n2 = a1 * b * (a1 + b), a2 * b * (a2 + b)
-        d1, d2 = a1 * a1 + b * b, a2 * a2 + b * b
-    d1 = d1 if on1 else 1.0
-    d2 = d2 if on2 else 1.0
-    den = d1 * d2
-    if not (1e-280 < abs(den) < 1e280):  # the product near under- or overflow: two divisions
-        return (n1 / d1 if on1 else 0.0), (n2 / d2 if on2 else 0.0)
-    inv = 1.0 / den
-    return (n1 * d2 * inv if on1 else 0.0), (n2 * d1 * inv if on2 else 0.0)
+        return (a if abs(a) < abs(b) else b), 1.0
+    if kind == 1:
+        return 2.0 * a * b, a + b
+    return a * b * (a + b), a * a + b * b
 
 
 @njit(cache=True, inline="always")
@@ -55,14 +44,17 @@ def riemann(kind, pL, uL, rhoL, pR, uR, rhoR, c0):
     kind 2 is the
     dissipation-free centred flux.
     """
+    return riemann_given(kind, pL, uL, rhoL, pR, uR, rhoR, c0, 1.0 / c0, 1.0 / (rhoL + rhoR))
+
+
+@njit(cache=True, inline="always")
+def riemann_given(kind, pL, uL, rhoL, pR, uR, rhoR, c0, inv_c0, inv_rho_sum):
+    """``riemann`` with 1/c0 and 1/(rhoL + rhoR) given (Z = rho c0 divided out)."""
     if kind == 2:
         return 0.5 * (pL + pR), 0.5 * (uL + uR)
-    zl = rhoL * c0
-    zr = rhoR * c0
     du = uL - uR
     if kind == 1:
-        du *= min(3.0 * max(du, 0.0), c0) / c0
-    inv = 1.0 / (zl + zr)
-    pe = (zr * pL + zl * pR + zl * zr * du) * inv
-    ue = (zl * uL + zr * uR + pL - pR) * inv
+        du *= min(3.0 * max(du, 0.0), c0) * inv_c0
+    pe = (rhoR * pL + rhoL * pR + rhoL * rhoR * c0 * du) * inv_rho_sum
+    ue = (rhoL * uL + rhoR * uR + (pL - pR) * inv_c0) * inv_rho_sum
     return pe, ue

@@ -89,8 +89,8 @@ class Simulation:
         self.case = case
         self.tank = case.tank_geometry()
         self.prm = make_params(case)
-        #: the fluid-fluid pair loops compiled for the case's dims (``physics.pair_kernels``)
-        self.pairs = physics.PAIR_KERNELS[case.dims]
+        #: the fluid-fluid pair loops compiled for the case's dims and scheme (``physics.pair_kernels``)
+        self.pairs = physics.pair_kernels(case.dims, self.prm.kernel, self.prm.riemann, self.prm.limiter)
         self.dt = case.dt
         self.motion = motion_from_case(case)
         self.pivot = np.array(case.motion.pivot, dtype=np.float64)

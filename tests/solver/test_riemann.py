@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from solver.names import LIMITERS, RIEMANN_SOLVERS
-from solver.riemann import limit, limit_pair, riemann
+from solver.physics import reciprocals
+from solver.riemann import limit, limit_fraction, riemann
 
 C0, RHO = 40.0, 1000.0
 
@@ -69,15 +70,27 @@ def test_limiter_is_tvd(limiter):
 
 
 @pytest.mark.parametrize("limiter", sorted(LIMITERS))
-def test_limit_pair_is_two_limits(limiter):
-    """The pair kernels' ``limit_pair`` (one division for both sides) equals two calls of
-    ``limit`` to round-off, extrema, equal slopes and scales from 1e-150 to 1e150 included."""
+def test_limit_fraction_is_limit(limiter):
+    """The pair kernels' ``limit_fraction`` (numerator and denominator, for one shared division)
+    gives ``limit`` to round-off, extrema, equal slopes and scales from 1e-150 to 1e150 included."""
     k = LIMITERS[limiter]
     rng = np.random.default_rng(3)
-    cases = [tuple(x) for x in rng.uniform(-5, 5, (500, 3))]
-    cases += [(0.0, 1.0, 1.0), (1.0, -1.0, 1.0), (2.0, 2.0, 2.0), (-3.0, 1.0, 0.0)]
-    cases += [tuple(s * x for x in rng.uniform(-5, 5, 3)) for s in (1e-150, 1e-100, 1e100, 1e150)]
-    for a1, a2, b in cases:
-        s1, s2 = limit_pair(k, a1, a2, b)
-        assert s1 == pytest.approx(limit(k, a1, b), rel=1e-12, abs=0.0)
-        assert s2 == pytest.approx(limit(k, a2, b), rel=1e-12, abs=0.0)
+    cases = [tuple(x) for x in rng.uniform(-5, 5, (500, 2))]
+    cases += [(0.0, 1.0), (1.0, -1.0), (2.0, 2.0), (-3.0, 0.0), (0.0, 0.0)]
+    cases += [tuple(s * x for x in rng.uniform(-5, 5, 2)) for s in (1e-150, 1e-100, 1e100, 1e150)]
+    for a, b in cases:
+        num, den = limit_fraction(k, a, b)
+        assert num / den == pytest.approx(limit(k, a, b), rel=1e-12, abs=0.0)
+
+
+def test_reciprocals_share_one_division():
+    """``physics.reciprocals`` gives 1/d of seven denominators to round-off, by one division in
+    range and by seven where a product of them could under- or overflow (1e-300, 1e300)."""
+    rng = np.random.default_rng(4)
+    sets = [rng.uniform(0.1, 10, 7) * rng.choice([-1.0, 1.0], 7) for _ in range(300)]
+    sets += [10.0 ** rng.uniform(-39, 39, 7) for _ in range(300)]
+    sets += [np.array([1e-300, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]), np.array([1e300, 1e300, 1e-300, 1.0, 1.0, 1.0, 3.0])]
+    for d in sets:
+        got = np.array(reciprocals(*d))
+        assert np.all(np.isfinite(got))
+        np.testing.assert_allclose(got, 1.0 / d, rtol=1e-13, atol=0.0)
