@@ -32,6 +32,11 @@ PROBE_BATCH = 256
 #: consumers of a slow (large) run see samples within a second
 PROBE_FLUSH_WALL = 0.5
 
+#: fewer own particles than this per numba thread and a step costs more on more threads (2 threads
+#: on 2 cores, 2026-12-17: wall time 1.01x at 24 particles, 0.98x at 32, 1.05x faster at 50, 1.44x at
+#: 98 in 2D; 1.58x at 100 in 3D): a run uses at most n / this many threads
+MIN_PARTICLES_PER_THREAD = 32
+
 
 class Progress:
     """One-line progress on a terminal (sim time, steps/s, ETA); sparse lines otherwise."""
@@ -129,6 +134,9 @@ class Runner:
             self.sim.wall_corrections = self.loop["wall_corrections"] if self.root else 0
             self.last_checkpoint = resume.step
         self.start_step = self.sim.step
+        threads = max(1, min(numba.get_num_threads(), self.sim.n // MIN_PARTICLES_PER_THREAD))
+        if threads < numba.get_num_threads():
+            numba.set_num_threads(threads)
 
     def _simulation(self, case: Case, parts: Particles | None = None, ref: np.ndarray | None = None) -> Simulation:
         if self.comm is None:

@@ -96,3 +96,19 @@ def test_motion_command_writes_history_stats_and_plot(tmp_path):
                        "motion": {"kind": "file", "path": str(out)}})
     q = motion_from_case(case)(0.5)[0]
     assert q.shape == (6,) and np.any(q != 0)
+
+
+def test_a_run_uses_no_more_threads_than_its_particles_keep_busy(tmp_path):
+    """Below MIN_PARTICLES_PER_THREAD own particles per thread a step costs more on more threads:
+    a 32-particle run drops to one thread by itself, the 800-particle one keeps every core."""
+    from solver.run import MIN_PARTICLES_PER_THREAD
+
+    cores = min(2, __import__("os").cpu_count() or 1)
+    for H_over_dr, threads in ((4, 1), (40, cores)):
+        out = tmp_path / str(H_over_dr)
+        r = slosh("run", "hydrostatic-2d", "--out", str(out), "--quiet", "--threads", str(cores), "--set",
+                  f"resolution.H_over_dr={H_over_dr}", "--set", "time.t_end=0.01")
+        assert r.returncode == 0, r.stderr
+        run = json.loads((out / "run.json").read_text())
+        assert run["particles"] < 2 * MIN_PARTICLES_PER_THREAD or threads > 1
+        assert run["threads"] == threads, run
