@@ -96,6 +96,7 @@ class DistributedSimulation(Simulation):
 
     def rebuild(self, ref: np.ndarray | None = None) -> None:
         """Migrate, maybe rebalance, renew the halos and rebuild the lists (collective)."""
+        self._drop_lists()
         base = self.p.pos if ref is None else ref
         self._rebalance(base[:, 1])
         base = self._migrate(base)

@@ -60,6 +60,19 @@ def pair_vector(pa, i, pb, j):
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
+@njit(cache=True)
+def count_within(pa, pb, start, lst, r2max):
+    """How many entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the
+    points ``pa``) lie within |r_j - r_i|^2 < ``r2max``; without a temporary per entry (the
+    bench's memory figure is the run's own)."""
+    c = 0
+    for i in range(start.shape[0] - 1):
+        for k in range(start[i], start[i + 1]):
+            if pair_vector(pa, i, pb, lst[k])[3] < r2max:
+                c += 1
+    return c
+
+
 @njit(cache=True, inline="always")
 def plane_pair_vector(three, pa, i, pb, j):
     """``pair_vector``; with ``three`` False (a 2D run, x = 0) d_x is 0 and x is never loaded."""
