@@ -100,10 +100,8 @@ def eos(vol, mass, rho0, c0, rho, p):
 
 
 @njit(cache=True, inline="always")
-def _inverse_sym3(a00, a01, a02, a11, a12, a22, dims):
+def _inverse_sym3(a00, a01, a02, a11, a12, a22):
     """Inverse of a symmetric 3x3 matrix; identity when it is near-singular (free surface)."""
-    if dims == 2:
-        a00, a01, a02 = 1.0, 0.0, 0.0
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
     c02 = a01 * a12 - a02 * a11
@@ -123,6 +121,13 @@ def _inverse_sym2(a11, a12, a22):
         return 1.0, 0.0, 1.0
     inv = 1.0 / det
     return a22 * inv, -a12 * inv, a11 * inv
+
+
+@njit(cache=True, inline="always")
+def _sym3_times(m, b0, b1, b2):
+    """M b for the symmetric 3x3 matrix M = (m00, m01, m02, m11, m12, m22) (``_inverse_sym3``'s order)."""
+    return (m[0] * b0 + m[1] * b1 + m[2] * b2, m[1] * b0 + m[3] * b1 + m[4] * b2,
+            m[2] * b0 + m[4] * b1 + m[5] * b2)
 
 
 @njit(cache=True, inline="always")
@@ -157,7 +162,7 @@ def reciprocals(d1, d2, d3, d4, d5, d6, d7):
 
 
 class PairKernels(NamedTuple):
-    """The fluid-fluid pair loops of one dimension, compiled apart (``pair_kernels``)."""
+    """The fluid-fluid pair loops of one dims and scheme, compiled apart (``pair_kernels``)."""
 
     within_support: object
     gradients: object
@@ -237,19 +242,11 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 bz1 += duz * gy
                 bz2 += duz * gz
             if three:
-                l00, l01, l02, l11, l12, l22 = _inverse_sym3(m00, m01, m02, m11, m12, m22, 3)
-                gradp[i, 0] = l00 * bp0 + l01 * bp1 + l02 * bp2
-                gradp[i, 1] = l01 * bp0 + l11 * bp1 + l12 * bp2
-                gradp[i, 2] = l02 * bp0 + l12 * bp1 + l22 * bp2
-                gradu[i, 0] = l00 * bx0 + l01 * bx1 + l02 * bx2
-                gradu[i, 1] = l01 * bx0 + l11 * bx1 + l12 * bx2
-                gradu[i, 2] = l02 * bx0 + l12 * bx1 + l22 * bx2
-                gradu[i, 3] = l00 * by0 + l01 * by1 + l02 * by2
-                gradu[i, 4] = l01 * by0 + l11 * by1 + l12 * by2
-                gradu[i, 5] = l02 * by0 + l12 * by1 + l22 * by2
-                gradu[i, 6] = l00 * bz0 + l01 * bz1 + l02 * bz2
-                gradu[i, 7] = l01 * bz0 + l11 * bz1 + l12 * bz2
-                gradu[i, 8] = l02 * bz0 + l12 * bz1 + l22 * bz2
+                l3 = _inverse_sym3(m00, m01, m02, m11, m12, m22)
+                gradp[i, 0], gradp[i, 1], gradp[i, 2] = _sym3_times(l3, bp0, bp1, bp2)
+                gradu[i, 0], gradu[i, 1], gradu[i, 2] = _sym3_times(l3, bx0, bx1, bx2)
+                gradu[i, 3], gradu[i, 4], gradu[i, 5] = _sym3_times(l3, by0, by1, by2)
+                gradu[i, 6], gradu[i, 7], gradu[i, 8] = _sym3_times(l3, bz0, bz1, bz2)
             else:
                 l11, l12, l22 = _inverse_sym2(m11, m12, m22)
                 gradp[i, 0] = 0.0

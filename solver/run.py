@@ -134,9 +134,6 @@ class Runner:
             self.sim.wall_corrections = self.loop["wall_corrections"] if self.root else 0
             self.last_checkpoint = resume.step
         self.start_step = self.sim.step
-        threads = max(1, min(numba.get_num_threads(), self.sim.n // MIN_PARTICLES_PER_THREAD))
-        if threads < numba.get_num_threads():
-            numba.set_num_threads(threads)
 
     def _simulation(self, case: Case, parts: Particles | None = None, ref: np.ndarray | None = None) -> Simulation:
         if self.comm is None:
@@ -238,6 +235,16 @@ class Runner:
         return (o.checkpoint_every > 0 and self.sim.step % o.checkpoint_every == 0) or self.control.checkpoint
 
     def run(self) -> dict:
+        """Step to t_end (or to a stop, pause or divergence) on at most one numba thread per
+        ``MIN_PARTICLES_PER_THREAD`` own particles; the process's thread count is restored after."""
+        before = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(before, self.sim.n // MIN_PARTICLES_PER_THREAD)))
+        try:
+            return self._run()
+        finally:
+            numba.set_num_threads(before)
+
+    def _run(self) -> dict:
         c, s, ctl = self.case, self.sim, self.control
         self._emit("on_start", self.meta())
         snap_every = c.output.snapshot_every
