@@ -72,50 +72,78 @@ def cell_starts(sorted_cells: np.ndarray, ncells: int) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, out, at):
-    """Visit the candidate neighbours of point ``pa[i]``; write them from ``at`` if out given."""
-    cx, cy, cz = cell_coords(pa[i, 0], pa[i, 1], pa[i, 2], origin, cell, shape)
-    cnt = 0
-    for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
-        for iy in range(max(cy - 1, 0), min(cy + 2, shape[1])):
-            for iz in range(max(cz - 1, 0), min(cz + 2, shape[2])):
-                c = (ix * shape[1] + iy) * shape[2] + iz
-                for j in range(start_b[c], start_b[c + 1]):
-                    if exclude_self and j == i:
-                        continue
-                    dx = pa[i, 0] - pb[j, 0]
-                    dy = pa[i, 1] - pb[j, 1]
-                    dz = pa[i, 2] - pb[j, 2]
-                    if dx * dx + dy * dy + dz * dz < r2max:
-                        if at >= 0:
-                            out[at + cnt] = j
-                        cnt += 1
-    return cnt
+def _search_box(x, y, z, origin, cell, shape):
+    """The cells around a point's: x and y ranges of the columns, and the first and last z cell."""
+    cx, cy, cz = cell_coords(x, y, z, origin, cell, shape)
+    return (max(cx - 1, 0), min(cx + 2, shape[0]), max(cy - 1, 0), min(cy + 2, shape[1]),
+            max(cz - 1, 0), min(cz + 1, shape[2] - 1))
 
 
 @njit(cache=True, parallel=True)
-def _count(pa, pb, start_b, origin, cell, shape, r2max, exclude_self):
+def _count(pa, bx, by, bz, start_b, origin, cell, shape, r2max, exclude_self):
+    """Points of ``pb`` within the radius of each point of ``pa``.
+
+    Cells are numbered z fastest, so the three cells of a z column around a point hold
+    consecutive points of the cell-sorted ``pb``: the candidates are at most nine contiguous
+    ranges, met in the same (cell, gid) order as cell by cell. The test is branch-free, so over
+    a range it is a vector reduction.
+    """
     n = pa.shape[0]
     counts = np.empty(n, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int32)
     for i in prange(n):
-        counts[i] = _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, dummy, -1)
+        x, y, z = pa[i, 0], pa[i, 1], pa[i, 2]
+        x0, x1, y0, y1, z0, z1 = _search_box(x, y, z, origin, cell, shape)
+        cnt = 0
+        for ix in range(x0, x1):
+            for iy in range(y0, y1):
+                col = (ix * shape[1] + iy) * shape[2]
+                for j in range(start_b[col + z0], start_b[col + z1 + 1]):
+                    dx = x - bx[j]
+                    dy = y - by[j]
+                    dz = z - bz[j]
+                    cnt += dx * dx + dy * dy + dz * dz < r2max
+        # with exclude_self, pa is pb and point i met itself once (distance 0 < radius)
+        counts[i] = cnt - 1 if exclude_self else cnt
     return counts
 
 
 @njit(cache=True, parallel=True)
-def _fill(pa, pb, start_b, origin, cell, shape, r2max, exclude_self, starts, out):
+def _fill(pa, bx, by, bz, start_b, origin, cell, shape, r2max, exclude_self, starts, out):
+    """Write each point's neighbours in candidate order (as ``_count`` visits them). Every
+    candidate is stored at the next free slot and the slot advances only when it is a neighbour
+    (no unpredictable branch); the counts are known, so a point stops at its last neighbour and
+    never writes past its segment."""
     for i in prange(pa.shape[0]):
-        _scan_point(i, pa, pb, start_b, origin, cell, shape, r2max, exclude_self, out, starts[i])
+        at, end = starts[i], starts[i + 1]
+        if at == end:
+            continue
+        x, y, z = pa[i, 0], pa[i, 1], pa[i, 2]
+        x0, x1, y0, y1, z0, z1 = _search_box(x, y, z, origin, cell, shape)
+        for ix in range(x0, x1):
+            for iy in range(y0, y1):
+                col = (ix * shape[1] + iy) * shape[2]
+                for j in range(start_b[col + z0], start_b[col + z1 + 1]):
+                    dx = x - bx[j]
+                    dy = y - by[j]
+                    dz = z - bz[j]
+                    out[at] = j
+                    at += (dx * dx + dy * dy + dz * dz < r2max) and not (exclude_self and j == i)
+                    if at == end:
+                        break
+                if at == end:
+                    break
+            if at == end:
+                break
 
 
 def neighbour_lists(pa, pb, start_b, grid: Grid, radius: float, same: bool):
     """CSR lists of the points of ``pb`` within ``radius`` of each point of ``pa``.
 
-    ``pb`` must be sorted by cell with offsets ``start_b``; ``same`` excludes i == j.
-    Returns (starts (n+1,) int64, indices int32).
+    ``pb`` must be sorted by cell with offsets ``start_b``; ``same`` (``pa`` is ``pb``) excludes
+    i == j. Returns (starts (n+1,) int64, indices int32).
     """
-    args = (pa, pb, start_b, grid.origin, grid.cell, grid.dims_array(), radius * radius, same)
+    bx, by, bz = (np.ascontiguousarray(pb[:, k]) for k in range(3))
+    args = (pa, bx, by, bz, start_b, grid.origin, grid.cell, grid.dims_array(), radius * radius, same)
     counts = _count(*args)
     starts = np.zeros(len(pa) + 1, dtype=np.int64)
     np.cumsum(counts, out=starts[1:])

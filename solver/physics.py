@@ -195,9 +195,10 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
             for k in range(start[i], start[i + 1]):
                 j = lst[k]
                 dx, dy, dz, r2 = plane_pair_vector(three, pa, i, pb, j)
-                if r2 < r2max:
-                    out[c] = j
-                    c += 1
+                # branch-free: every entry is written at the next free slot, which advances only
+                # for a pair within the support (a slot not past k, so inside i's segment)
+                out[c] = j
+                c += r2 < r2max
             end[i] = c
 
     @pair_kernel

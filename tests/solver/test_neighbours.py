@@ -54,3 +54,33 @@ def test_order_does_not_depend_on_storage_order():
         s, lst = neighbour_lists(p, p, cell_starts(cells, grid.ncells), grid, radius, True)
         lists.append({int(g[i]): [int(x) for x in g[lst[s[i]:s[i + 1]]]] for i in range(len(p))})
     assert lists[0] == lists[1]
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_within_support_keeps_list_order(dims):
+    """physics.within_support (branch-free compaction): the entries within the support, in list
+    order, each in its particle's own segment, for points that moved since the lists were made."""
+    from solver import physics
+    from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
+
+    dr, radius = 0.05, 0.16
+    pts = jittered_lattice(dims, 30 if dims == 2 else 10, dr, 3)
+    gid = np.arange(len(pts), dtype=np.int64)
+    grid = Grid.covering(pts.min(0), pts.max(0), radius, dims)
+    order, cells = sort_order(pts, gid, grid)
+    pts = np.ascontiguousarray(pts[order])
+    s, lst = neighbour_lists(pts, pts, cell_starts(cells, grid.ncells), grid, radius, True)
+    moved = pts.copy()
+    moved[:, 3 - dims:] += np.random.default_rng(4).uniform(-0.2, 0.2, (len(pts), dims)) * dr
+    r2 = 0.11 ** 2
+    pairs = physics.pair_kernels(dims, KERNELS["wendland-c2"], RIEMANN_SOLVERS["acoustic"], LIMITERS["minmod"])
+    out, end = np.full_like(lst, -1), np.empty(len(pts), dtype=np.int64)
+    pairs.within_support(moved, moved, s, lst, r2, out, end)
+    kept = 0
+    for i in range(len(pts)):
+        seg = lst[s[i]:s[i + 1]]
+        want = seg[np.sum((moved[seg] - moved[i]) ** 2, axis=1) < r2]
+        assert s[i] <= end[i] <= s[i + 1]
+        assert list(out[s[i]:end[i]]) == list(want)
+        kept += len(want)
+    assert 0 < kept < len(lst)  # the test radius keeps some entries and drops others
