@@ -145,22 +145,6 @@ def quadratic(three, g, i, dx, dy, dz):
     return dy * (g[i, 4] * dy + g[i, 5] * dz) + dz * (g[i, 7] * dy + g[i, 8] * dz)
 
 
-@njit(cache=True, inline="always")
-def reciprocals(d1, d2, d3, d4, d5, d6, d7):
-    """1/d1 ... 1/d7 with one division (a product tree), or with seven where the product of all
-    seven lies outside 1e-280..1e280 in magnitude (it, or a partial product, may have under- or
-    overflowed)."""
-    p12, p34, p56 = d1 * d2, d3 * d4, d5 * d6
-    a, b = p12 * p34, p56 * d7
-    t = a * b
-    if not (1e-280 < abs(t) < 1e280):
-        return 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / d4, 1.0 / d5, 1.0 / d6, 1.0 / d7
-    inv = 1.0 / t
-    ia, ib = inv * b, inv * a  # 1/a, 1/b
-    i12, i34, i56 = ia * p34, ia * p12, ib * d7
-    return i12 * d2, i12 * d1, i34 * d4, i34 * d3, i56 * d6, i56 * d5, ib * p56
-
-
 class PairKernels(NamedTuple):
     """The fluid-fluid pair loops of one dims and scheme, compiled apart (``pair_kernels``)."""
 
@@ -273,9 +257,13 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
         """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``).
 
         MUSCL states along e = d / r at the pair midpoint, the limiters (homogeneous of degree 1)
-        taking the differences along d and their results scaled by 1/r; the pair's seven
-        divisions (four limited slopes, 1/r, the acoustic solver's 1/(rho_i + rho_j), the
-        harmonic mean of mu_T) share one (``reciprocals``).
+        taking the differences along d and their results scaled by 1/r.
+
+        The pair loop has no branch and no conditional load, so it compiles to packed (AVX2)
+        code, four pairs at a time (``python -m tests.bench.pair_codegen``): its sums are
+        reassociated (``PAIR_FASTMATH``) in an order fixed by the length of i's list, so results
+        stay a function of the list order. With the pairs in vectors the seven divisions are
+        packed too and cost less than sharing one (2.3x over the scalar loop that shared them).
         """
         r2max = 4.0 * prm.h * prm.h
         inv_h, inv_c0, lim = 1.0 / prm.h, 1.0 / prm.c0, limiter
@@ -285,9 +273,10 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
             for k in range(nstart[i], nend[i]):
                 j = nlist[k]
                 dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
-                if r2 >= r2max or r2 == 0.0:
-                    continue
-                r = math.sqrt(r2)
+                # branch-free (the loop vectorizes): a pair beyond the support or at r = 0 is
+                # evaluated at a safe r and adds exact zeros (gw = 0)
+                inside = 1.0 if (r2 < r2max) & (r2 > 0.0) else 0.0
+                r = math.sqrt(r2 if r2 > 0.0 else r2max)
                 # MUSCL: left state from i, right from j, slopes limited against the central differences
                 dpc = p[j] - p[i]
                 n1, d1 = limit_fraction(lim, dot3(three, gradp, i, dx, dy, dz), dpc)
@@ -298,8 +287,8 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 n4, d4 = limit_fraction(lim, quadratic(three, gradu, j, dx, dy, dz), duc)
                 ma, mb = mut[i], mut[j]
                 msum = ma + mb
-                i1, i2, i3, i4, i_r, i_rho, i_m = reciprocals(d1, d2, d3, d4, r, rho[i] + rho[j],
-                                                              msum if msum > 0.0 else 1.0)
+                i1, i2, i3, i4, i_r = 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / d4, 1.0 / r
+                i_rho, i_m = 1.0 / (rho[i] + rho[j]), 1.0 / (msum if msum > 0.0 else 1.0)
                 pl = p[i] + 0.5 * n1 * i1
                 pr = p[j] - 0.5 * n2 * i2
                 ui = vi * i_r
@@ -307,7 +296,7 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 ur = (vj - 0.5 * n4 * i4) * i_r
                 pe, ue = riemann_given(solver, pl, ul, rho[i], pr, ur, rho[j], prm.c0, inv_c0, i_rho)
                 # |grad_i W| V_j; grad_i W = gw e
-                gw = -kernel_f(kernel, r * inv_h, prm.alpha, prm.h) * r * vol[j]
+                gw = -kernel_f(kernel, r * inv_h, prm.alpha, prm.h) * r * vol[j] * inside
                 # eq. (7): (mu + mu_ij^T) pi_ij, pi_ij = u_ij . r_ij / r^2 = duc / r^2 (mu_T >= 0)
                 visc = prm.kvisc * (prm.mu + 2.0 * ma * mb * i_m) * duc * i_r * i_r
                 # eq. (6): du_i/dt = -(2/rho_i) sum P_E grad W V_j ; dV_i/dt = 2 V_i sum (u_E - u_i).grad W V_j

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from solver.names import LIMITERS, RIEMANN_SOLVERS
-from solver.physics import reciprocals
 from solver.riemann import limit, limit_fraction, riemann
 
 C0, RHO = 40.0, 1000.0
@@ -81,16 +80,3 @@ def test_limit_fraction_is_limit(limiter):
     for a, b in cases:
         num, den = limit_fraction(k, a, b)
         assert num / den == pytest.approx(limit(k, a, b), rel=1e-12, abs=0.0)
-
-
-def test_reciprocals_share_one_division():
-    """``physics.reciprocals`` gives 1/d of seven denominators to round-off, by one division in
-    range and by seven where a product of them could under- or overflow (1e-300, 1e300)."""
-    rng = np.random.default_rng(4)
-    sets = [rng.uniform(0.1, 10, 7) * rng.choice([-1.0, 1.0], 7) for _ in range(300)]
-    sets += [10.0 ** rng.uniform(-39, 39, 7) for _ in range(300)]
-    sets += [np.array([1e-300, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]), np.array([1e300, 1e300, 1e-300, 1.0, 1.0, 1.0, 3.0])]
-    for d in sets:
-        got = np.array(reciprocals(*d))
-        assert np.all(np.isfinite(got))
-        np.testing.assert_allclose(got, 1.0 / d, rtol=1e-13, atol=0.0)
