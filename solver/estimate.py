@@ -8,18 +8,18 @@ from solver.initial import initial_particles
 from solver.scaling import Froude
 
 #: CPU-efficiency [us] measured by `slosh bench --particles 100000 --steps 10 --dims D --h-over-dr X`
-#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, pair loops per dims and scheme with one
-#: division per fluid pair, pair lists once per step in calm flow; mean of two interleaved runs:
-#: 3D 19.67 and 19.61 us, 2D 6.17 and 7.46 us), at each dims' default h/dr: 3D 1.5, 2D 2.0. The
-#: cost scales with the neighbour count, (h/dr)^dims. (2026-12-17, before those: 31.7 and 13.4 us;
-#: Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05, 5.6 us 2D at 1.5.)
-MEASURED_EFFICIENCY_US = {3: (19.6, 1.5), 2: (6.8, 2.0)}
+#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, the vectorized fluid_forces; median of four
+#: runs interleaved with those below, this VM drifting by +-25 %: 3D 12.45, 14.37, 17.85, 14.27 us,
+#: 2D 6.07, 4.81, 5.33, 4.17 us), at each dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with
+#: the neighbour count, (h/dr)^dims. (Earlier on 2026-12-18, scalar loops: 19.6 and 6.8 us;
+#: 2026-12-17: 31.7 and 13.4 us; Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05, 5.6 us 2D at 1.5.)
+MEASURED_EFFICIENCY_US = {3: (14.3, 1.5), 2: (5.1, 2.0)}
 
 #: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
-#: delta-plus` against `--shifting none`, interleaved with the runs above: 2D 7.00 / 6.17 and
-#: 8.00 / 7.46 us; 3D 20.07 / 19.67 and 25.22 / 19.61 us, too noisy to replace 2026-12-17's
-#: 34.3 / 31.7 us)
-SHIFTING_COST = {2: 1.10, 3: 1.08}
+#: delta-plus` against `--shifting none`, two interleaved pairs each: 2D 7.14 / 5.33 and
+#: 5.88 / 4.17 us; 3D 18.51 / 17.85 and 17.79 / 14.27 us). The shifting loops are still scalar, so
+#: their share grew when fluid_forces was vectorized (before: 2D 1.10, 3D 1.08)
+SHIFTING_COST = {2: 1.37, 3: 1.14}
 
 #: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
 PAPER_TABLE2 = {
