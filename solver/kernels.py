@@ -43,8 +43,8 @@ def kernel_f(kind, q, alpha, h):
         return 0.0
     if kind == 0:
         a = 1.0 - 0.5 * q
-        return -5.0 * alpha * a * a * a / (h * h)
+        return -5.0 * alpha * a * a * a * (1.0 / (h * h))
     if q < 1.0:
-        return alpha * (-3.0 + 2.25 * q) / (h * h)
+        return alpha * (-3.0 + 2.25 * q) * (1.0 / (h * h))
     b = 2.0 - q
     return -0.75 * alpha * b * b / (q * h * h)

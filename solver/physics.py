@@ -23,8 +23,12 @@ from solver.riemann import limit, limit_fraction, riemann, riemann_given
 #: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
 #: run is detected from its non-finite values, so those must survive), and numpy's error model
 #: (no zero-division check per division). The results stay a function of the neighbour-list
-#: order alone, so runs on any number of ranks and restarts stay bit-identical.
-PAIR_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
+#: order alone, so runs on any number of ranks and restarts stay bit-identical. Nor "arcp"
+#: (division by multiplication with a reciprocal): with it, code compiled afresh and the same
+#: code loaded from numba's cache gave different round-off (dam-break-2d, 75 steps: other state
+#: hashes), so a run resumed on a cold cache was not bit-identical to one on a warm cache. The
+#: loop-invariant divisions are written as products with a reciprocal by hand instead.
+PAIR_FASTMATH = frozenset({"nsz", "contract", "afn", "reassoc"})
 pair_kernel = njit(cache=True, parallel=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 serial_pair_kernel = njit(cache=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 
@@ -191,6 +195,7 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
         the stage's pairs (``within_support``: particle i's in ``nlist[nstart[i]:nend[i]]``); a
         pair beyond the support adds exact zeros (``kernel_f`` is 0 there). In 2D the x row and
         column of both gradients are 0."""
+        inv_h = 1.0 / prm.h
         for i in prange(nstart.shape[0] - 1):
             m00 = m01 = m02 = m11 = m12 = m22 = 0.0
             bp0 = bp1 = bp2 = 0.0
@@ -199,7 +204,7 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 j = nlist[k]
                 dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
                 # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
-                f = -kernel_f(kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j]
+                f = -kernel_f(kernel, math.sqrt(r2) * inv_h, prm.alpha, prm.h) * vol[j]
                 # unrolled per component: scalars stay in registers (a per-particle scratch
                 # array in this loop allocated on every iteration)
                 gy, gz = f * dy, f * dz
@@ -433,9 +438,10 @@ def wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, fx, f
     if r2 >= r2max:
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     r = math.sqrt(r2)
-    ex, ey, ez = dx / r, dy / r, dz / r
+    inv_r = 1.0 / r
+    ex, ey, ez = dx * inv_r, dy * inv_r, dz * inv_r
     nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
-    gw = -kernel_f(prm.kernel, r / prm.h, prm.alpha, prm.h) * r * wvol[w]
+    gw = -kernel_f(prm.kernel, r * (1.0 / prm.h), prm.alpha, prm.h) * r * wvol[w]
     ul = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
     un = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
     s = max(nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - woff[w], 0.0)
@@ -448,7 +454,7 @@ def wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, fx, f
     pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
     if prm.wall == 2:  # the impedance part scaled by min(K du, c0) / c0
         du = ul - ur
-        pe = pm + (pe - pm) * min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) / prm.c0
+        pe = pm + (pe - pm) * min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) * (1.0 / prm.c0)
     pe = max(pe, 0.0)  # a wall pushes but never holds water in tension
     return True, pe, ue, ul, un, uw, ex, ey, ez, gw
 
@@ -494,7 +500,7 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
             s = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - plane_offsets[q]
             if s >= reach:
                 continue
-            x = 1.0 - max(s, 0.0) / reach
+            x = 1.0 - max(s, 0.0) * (1.0 / reach)
             f = mass[i] * strength * x * x
             for m in range(plane_start[q], plane_start[q + 1]):
                 c = plane_points[m]
@@ -533,8 +539,8 @@ def pair_load(pe, gw, vol_i, ex, ey, ez, wnrm, w):
 @njit(cache=True, inline="always")
 def _hat(dx, dy, dz, t1, t2, c, dr):
     """Hat weight of the boundary lattice along a wall: prod over the wall's axes of (1 - |d.t|/dr)+."""
-    a = abs(dx * t1[c, 0] + dy * t1[c, 1] + dz * t1[c, 2]) / dr
-    b = abs(dx * t2[c, 0] + dy * t2[c, 1] + dz * t2[c, 2]) / dr
+    a = abs(dx * t1[c, 0] + dy * t1[c, 1] + dz * t1[c, 2]) * (1.0 / dr)
+    b = abs(dx * t2[c, 0] + dy * t2[c, 1] + dz * t2[c, 2]) * (1.0 / dr)
     if a >= 1.0 or b >= 1.0:
         return 0.0
     return (1.0 - a) * (1.0 - b)
@@ -561,7 +567,7 @@ def wall_repulsion(pos, normals, offsets, reach, strength, dudt):
         for k in range(normals.shape[0]):
             s = normals[k, 0] * pos[i, 0] + normals[k, 1] * pos[i, 1] + normals[k, 2] * pos[i, 2] - offsets[k]
             if s < reach:
-                x = 1.0 - max(s, 0.0) / reach
+                x = 1.0 - max(s, 0.0) * (1.0 / reach)
                 a = strength * x * x
                 dudt[i, 0] += a * normals[k, 0]
                 dudt[i, 1] += a * normals[k, 1]
@@ -607,7 +613,7 @@ def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, 
                         r2 = dx * dx + dy * dy + dz * dz
                         if r2 >= r2max:
                             continue
-                        wv = kernel_w(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha) * vol[j]
+                        wv = kernel_w(prm.kernel, math.sqrt(r2) * (1.0 / prm.h), prm.alpha) * vol[j]
                         fx, fy, fz = frame_force(frame, pos[j, 0], pos[j, 1], pos[j, 2], 0.0, 0.0, 0.0, False)
                         sw += wv
                         sp += wv * max(p[j] + rho[j] * (fx * dx + fy * dy + fz * dz), 0.0)
@@ -645,11 +651,11 @@ def _shift_sums(acc, pos, i, pb, vb, own, start, lst, prm, r2max, w_dr):
         dx, dy, dz, r2 = pair_vector(pos, i, pb, j)
         if r2 >= r2max or r2 == 0.0:
             continue
-        q = math.sqrt(r2) / prm.h
+        q = math.sqrt(r2) * (1.0 / prm.h)
         f = -kernel_f(prm.kernel, q, prm.alpha, prm.h) * (vb[i] if own else vb[j])
         gx, gy, gz = f * dx, f * dy, f * dz
         m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
-        wr = kernel_w(prm.kernel, q, prm.alpha) / w_dr
+        wr = kernel_w(prm.kernel, q, prm.alpha) * (1.0 / w_dr)
         c = 1.0 + 0.2 * wr * wr * wr * wr
         tx += c * gx
         ty += c * gy
@@ -715,7 +721,7 @@ def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spr
                     dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
                     if r2 >= r2max or r2 == 0.0:
                         continue
-                    f = -kernel_f(prm.kernel, math.sqrt(r2) / prm.h, prm.alpha, prm.h) * vol[j] * (lam[j] - lam[i])
+                    f = -kernel_f(prm.kernel, math.sqrt(r2) * (1.0 / prm.h), prm.alpha, prm.h) * vol[j] * (lam[j] - lam[i])
                     gx += f * dx
                     gy += f * dy
                     gz += f * dz

@@ -149,3 +149,25 @@ def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
     assert build_case(checkpoint_case(old)).resolution.wall == "riemann-first-order"
     assert build_case(checkpoint_case(old)).resolution.shifting == "none"
     assert build_case(checkpoint_case(stored)).resolution.wall == stored["resolution"]["wall"]
+
+
+def test_cold_numba_cache_gives_the_same_run(tmp_path):
+    """A run compiled afresh (an empty numba cache, as on a new machine or after an upgrade)
+    gives the same probes, bit for bit, as the same run loading the compiled kernels from the
+    cache: otherwise a run resumed after its cache was cleared (or on another node) would not
+    continue the same round-off. With the "arcp" fast-math flag the two differed in the dam
+    break (see ``physics.PAIR_FASTMATH``): the state after 75 steps shows it."""
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"),
+           "NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", "2")}
+    got = []
+    for name in ("cold", "warm"):
+        r = subprocess.run([exe, "run", "dam-break-2d", "--out", str(tmp_path / name), "--quiet", "--set",
+                            "time.t_end=0.05"], capture_output=True, text=True, timeout=900, env=env)
+        assert r.returncode == 0, r.stderr
+        (ck,) = (tmp_path / name / "checkpoints").glob("ckpt_*.h5")  # the run's end
+        with h5py.File(ck) as f:  # the sensors are dry this early: compare the state itself
+            got.append((f["pos"][()], f["vel"][()], f["vol"][()]))
+        if name == "cold":
+            assert any((tmp_path / "numba-cache").rglob("*.nbc")), "the run did not compile into the empty cache"
+    assert_identical(got[0], got[1])
