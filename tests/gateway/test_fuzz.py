@@ -44,10 +44,14 @@ def test_schemathesis_finds_no_server_error(standin, token):
     base, tmp = standin
     report = tmp / f"st-{'op' if token else 'anon'}.json"
     cmd = [str(ST), "run", f"{base}/openapi.json", "--checks", "not_a_server_error", "--max-examples", "60",
-           "--seed", "8", "--no-color", "--workers", "2", "--request-timeout", "20",
+           "--seed", "8", "--no-color", "--workers", "1", "--request-timeout", "20",
            "--report", "ndjson", "--report-ndjson-path", str(report)]
     if token:
         cmd += ["--header", f"Authorization: Bearer {token}"]
+    # one worker: with two, hypothesis parses lambda sources from two threads and CPython 3.11.7's
+    # ast (gh-106905, fixed in later releases) can fail with "AST constructor recursion depth
+    # mismatch", a schemathesis runtime error that is no finding about the gateway (seen once in
+    # `make test`, 2026-12-18); the test takes about 30 s per role either way
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp)  # its cache stays in tmp
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:] + (tmp / "gateway.log").read_text()[-3000:]
     events = [json.loads(line) for line in report.read_text().splitlines() if line.strip()]
