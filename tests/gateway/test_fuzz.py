@@ -51,7 +51,7 @@ def test_schemathesis_finds_no_server_error(standin, token):
     # one worker: with two, hypothesis parses lambda sources from two threads and CPython 3.11.7's
     # ast (gh-106905, fixed in later releases) can fail with "AST constructor recursion depth
     # mismatch", a schemathesis runtime error that is no finding about the gateway (seen once in
-    # `make test`, 2026-12-18); the test takes about 30 s per role either way
+    # `make test`, 2026-12-18); with one worker both roles took 57 s (alone, this 2-core VM)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp)  # its cache stays in tmp
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:] + (tmp / "gateway.log").read_text()[-3000:]
     events = [json.loads(line) for line in report.read_text().splitlines() if line.strip()]

@@ -153,8 +153,8 @@ def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
 
 def test_cold_numba_cache_gives_the_same_run(tmp_path):
     """A run compiled afresh (an empty numba cache, as on a new machine or after an upgrade)
-    gives the same probes, bit for bit, as the same run loading the compiled kernels from the
-    cache: otherwise a run resumed after its cache was cleared (or on another node) would not
+    ends in the same state (positions, velocities, volumes of its last checkpoint), bit for bit,
+    as the same run loading the compiled kernels from the cache: otherwise a run resumed after its cache was cleared (or on another node) would not
     continue the same round-off. With the "arcp" fast-math flag the two differed in the dam
     break (see ``physics.PAIR_FASTMATH``): the state after 75 steps shows it."""
     exe = os.path.join(os.path.dirname(sys.executable), "slosh")
