@@ -13,6 +13,7 @@ import functools
 import math
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import numpy as np
 from numba import njit, prange
 
@@ -29,6 +30,17 @@ from solver.riemann import limit, limit_fraction, riemann, riemann_given
 #: hashes), so a run resumed on a cold cache was not bit-identical to one on a warm cache. The
 #: loop-invariant divisions are written as products with a reciprocal by hand instead.
 PAIR_FASTMATH = frozenset({"nsz", "contract", "afn", "reassoc"})
+#: The pair loops' vector width (AVX2, float64) and padding: ``within_support`` pads each list to a
+#: multiple of it with self-pairs, so a loop never runs scalar code for its last pairs.
+PAIR_VECTOR = 4
+# One vector of pairs per loop iteration: LLVM's default interleaves two or four (8-16 pairs an
+# iteration) and, for lists of 20-50 entries, leaves a scalar remainder that cost more than the
+# interleaving gained (3D h/dr 1.05 ``fluid_forces``: 119 instructions per pair in the vector
+# loop at interleave 2, 82 at 1, about 200 in the scalar loop). The option is LLVM's and applies
+# to every numba function compiled in the process; it is set when this module is imported,
+# before any solver kernel is compiled (the other modules' kernels are compiled without fast math:
+# their floating-point sums keep their order, so their results do not depend on it).
+llvm.set_option("", "-force-vector-interleave=1")
 pair_kernel = njit(cache=True, parallel=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 serial_pair_kernel = njit(cache=True, fastmath=set(PAIR_FASTMATH), error_model="numpy")
 
@@ -168,25 +180,32 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
     three = dims == 3
 
     @pair_kernel
-    def within_support(pa, pb, start, lst, r2max, out, end):
+    def within_support(pa, pb, start, lst, r2max, out_start, out, end, pad):
         """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
         ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
-        in list order: written to ``out[start[i]:end[i]]``.
+        in list order: written to ``out[out_start[i]:end[i]]``, followed by self-pairs (index i;
+        ``pa`` is ``pb``) up to a multiple of ``pad`` entries (1: none). A segment of ``out`` holds
+        its Verlet list rounded up to ``pad`` (``Simulation._alloc_support``).
 
         Called once per step with the step's reach (2h plus the displacement bound), or at every
         stage with 2h in fast flow (``Simulation.advance``), so that the pair kernels visit only the
         pairs that can interact (of the skin lists' entries about 40 % cannot); the kernels still
-        test the support (``kernel_f`` is zero beyond it).
+        test the support (``kernel_f`` is zero beyond it). The padding fills the pair loops'
+        vectors (``PAIR_VECTOR``): a self-pair (d = 0) adds exact zeros, and the loop never falls
+        back to scalar code for the last few pairs of a list.
         """
         for i in prange(start.shape[0] - 1):
-            c = start[i]
+            c = out_start[i]
             for k in range(start[i], start[i + 1]):
                 j = lst[k]
-                dx, dy, dz, r2 = plane_pair_vector(three, pa, i, pb, j)
+                dx, dy, dz, r2 = plane_pair_vector(three, pa, i, pb, np.uint64(j))
                 # branch-free: every entry is written at the next free slot, which advances only
                 # for a pair within the support (a slot not past k, so inside i's segment)
                 out[c] = j
                 c += r2 < r2max
+            while (c - out_start[i]) % pad:
+                out[c] = i
+                c += 1
             end[i] = c
 
     @pair_kernel
@@ -201,7 +220,8 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
             bp0 = bp1 = bp2 = 0.0
             bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
             for k in range(nstart[i], nend[i]):
-                j = nlist[k]
+                # unsigned: numba adds no negative-index wrap-around to each of j's loads
+                j = np.uint64(nlist[k])
                 dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
                 # grad_i W V_j = F (r_i - r_j) V_j = g d, with d = r_j - r_i and g = -F V_j
                 f = -kernel_f(kernel, math.sqrt(r2) * inv_h, prm.alpha, prm.h) * vol[j]
@@ -265,7 +285,8 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
         taking the differences along d and their results scaled by 1/r.
 
         The pair loop has no branch and no conditional load, so it compiles to packed (AVX2)
-        code, four pairs at a time (``python -m tests.bench.pair_codegen``): its sums are
+        code, four pairs at a time (``python -m tests.bench.pair_codegen``), one vector per
+        iteration over a list padded to whole vectors (``within_support``): its sums are
         reassociated (``PAIR_FASTMATH``) in an order fixed by the length of i's list, so results
         stay a function of the list order. With the pairs in vectors the seven divisions are
         packed too and cost less than sharing one (2.3x over the scalar loop that shared them).
@@ -276,7 +297,7 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
             ax = ay = az = 0.0
             dv = 0.0
             for k in range(nstart[i], nend[i]):
-                j = nlist[k]
+                j = np.uint64(nlist[k])  # unsigned, as in ``gradients``
                 dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
                 # branch-free (the loop vectorizes): a pair beyond the support or at r = 0 is
                 # evaluated at a safe r and adds exact zeros (gw = 0)

@@ -203,9 +203,14 @@ class Simulation:
 
     def _alloc_support(self) -> None:
         """The pair lists of the stages (``physics.within_support``: once per step or at every
-        stage, see ``advance``), in the Verlet lists' segments: particle i's from ``ff_start[i]``
-        to ``ff_end[i]``."""
-        self.ff_in, self.ff_end = np.empty_like(self.ff_list), np.empty(len(self.ff_start) - 1, dtype=np.int64)
+        stage, see ``advance``): particle i's fluid pairs from ``ff_in_start[i]`` to ``ff_end[i]``
+        (its Verlet list's length rounded up to ``physics.PAIR_VECTOR``, room for the padding),
+        its wall pairs in the wall Verlet list's segment, from ``fw_start[i]`` to ``fw_end[i]``."""
+        seg = np.diff(self.ff_start)
+        self.ff_in_start = np.zeros(len(self.ff_start), dtype=np.int64)
+        np.cumsum(-(-seg // physics.PAIR_VECTOR) * physics.PAIR_VECTOR, out=self.ff_in_start[1:])
+        self.ff_in = np.empty(int(self.ff_in_start[-1]), dtype=self.ff_list.dtype)
+        self.ff_end = np.empty(len(self.ff_start) - 1, dtype=np.int64)
         self.fw_in, self.fw_end = np.empty_like(self.fw_list), np.empty(len(self.fw_start) - 1, dtype=np.int64)
 
     def _needs_rebuild(self, umax: float) -> bool:
@@ -228,19 +233,20 @@ class Simulation:
         self.exchange_state(pos, vel, vol)
         t0 = tm.add("halo", t0)
         if support_r2 is not None:
-            self.pairs.within_support(pos, pos, self.ff_start, self.ff_list, support_r2, self.ff_in, self.ff_end)
-            self.pairs.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, support_r2, self.fw_in,
-                                      self.fw_end)
+            self.pairs.within_support(pos, pos, self.ff_start, self.ff_list, support_r2, self.ff_in_start, self.ff_in,
+                                      self.ff_end, physics.PAIR_VECTOR)
+            self.pairs.within_support(pos, self.wall_pos, self.fw_start, self.fw_list, support_r2, self.fw_start,
+                                      self.fw_in, self.fw_end, 1)
             t0 = tm.add("support", t0)
         physics.eos(vol, self.mass_all, prm.rho0, prm.c0, self.rho, self.pres)
         t0 = tm.add("eos", t0)
-        self.pairs.gradients(pos, vel, vol, self.pres, self.ff_start, self.ff_end, self.ff_in, prm, self.gradp,
+        self.pairs.gradients(pos, vel, vol, self.pres, self.ff_in_start, self.ff_end, self.ff_in, prm, self.gradp,
                              self.gradu, self.mut)
         t0 = tm.add("gradients", t0)
         self.exchange_gradients()
         t0 = tm.add("halo", t0)
         self.pairs.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
-                                self.ff_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
+                                self.ff_in_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
         physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
                             self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,

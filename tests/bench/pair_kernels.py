@@ -6,7 +6,8 @@ Steps the case 3 times (so the stage arrays hold a real state), then times ``gra
 ``fluid_forces`` of ``Simulation.pairs`` on that state, and ``fluid_forces`` of the same scheme at
 first order and with the centred flux too (what the reconstruction and the solver cost), in
 interleaved rounds of 10 calls, CPU time. Prints one JSON line: per variant the minimum and the
-median over the rounds [ns per list entry within the step's pair lists and call]. Run it pinned
+median over the rounds [ns per list entry within the step's pair lists and call; the padding's
+self-pairs are not counted as entries, their cost is]. Run it pinned
 to one core with one thread (``NUMBA_NUM_THREADS=1 taskset -c 0 ...``).
 """
 
@@ -38,16 +39,19 @@ def main() -> None:
     for _ in range(3):
         s.advance(0.0)
     pos, vel, vol, prm = s.pos_s, s.vel_s, s.vol_s, s.prm
-    pairs = int(np.sum(s.ff_end - s.ff_start[:-1]))
+    entries = int(np.sum(s.ff_end - s.ff_in_start[:-1]))  # the padding's self-pairs included
+    owner = np.repeat(np.arange(s.n), s.ff_end - s.ff_in_start[:-1])
+    within = np.concatenate([s.ff_in[a:b] for a, b in zip(s.ff_in_start[:-1], s.ff_end)])
+    pairs = int(np.sum(within != owner))  # real pairs: a list holds no self-pair but the padding
 
     def forces(k):
-        return lambda: k.fluid_forces(pos, vel, vol, s.rho, s.pres, s.gradp, s.gradu, s.mut, s.ff_start, s.ff_end,
+        return lambda: k.fluid_forces(pos, vel, vol, s.rho, s.pres, s.gradp, s.gradu, s.mut, s.ff_in_start, s.ff_end,
                                       s.ff_in, prm, s.dudt, s.dvdt)
 
     first = physics.pair_kernels(a.dims, prm.kernel, prm.riemann, LIMITERS["first-order"])
     centred = physics.pair_kernels(a.dims, prm.kernel, RIEMANN_SOLVERS["centered"], LIMITERS["first-order"])
     variants = {
-        "gradients": lambda: s.pairs.gradients(pos, vel, vol, s.pres, s.ff_start, s.ff_end, s.ff_in, prm, s.gradp,
+        "gradients": lambda: s.pairs.gradients(pos, vel, vol, s.pres, s.ff_in_start, s.ff_end, s.ff_in, prm, s.gradp,
                                                s.gradu, s.mut),
         "fluid_forces": forces(s.pairs),
         "fluid_forces_first_order": forces(first),
@@ -63,6 +67,7 @@ def main() -> None:
                 f()
             times[k].append((time.process_time() - t0) / 10 / pairs * 1e9)
     print(json.dumps({"dims": a.dims, "particles": s.n, "h_over_dr": hdr, "list_entries_per_particle": pairs / s.n,
+                      "padding_per_particle": (entries - pairs) / s.n,
                       "ns_per_pair": {k: {"min": round(min(v), 2), "median": round(statistics.median(v), 2)}
                                       for k, v in times.items()}}))
 

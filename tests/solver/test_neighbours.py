@@ -59,7 +59,8 @@ def test_order_does_not_depend_on_storage_order():
 @pytest.mark.parametrize("dims", [2, 3])
 def test_within_support_keeps_list_order(dims):
     """physics.within_support (branch-free compaction): the entries within the support, in list
-    order, each in its particle's own segment, for points that moved since the lists were made."""
+    order, each in its particle's own segment, for points that moved since the lists were made;
+    padded with self-pairs to a multiple of the vector width, or not padded (pad 1)."""
     from solver import physics
     from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS
 
@@ -74,13 +75,18 @@ def test_within_support_keeps_list_order(dims):
     moved[:, 3 - dims:] += np.random.default_rng(4).uniform(-0.2, 0.2, (len(pts), dims)) * dr
     r2 = 0.11 ** 2
     pairs = physics.pair_kernels(dims, KERNELS["wendland-c2"], RIEMANN_SOLVERS["acoustic"], LIMITERS["minmod"])
-    out, end = np.full_like(lst, -1), np.empty(len(pts), dtype=np.int64)
-    pairs.within_support(moved, moved, s, lst, r2, out, end)
-    kept = 0
-    for i in range(len(pts)):
-        seg = lst[s[i]:s[i + 1]]
-        want = seg[np.sum((moved[seg] - moved[i]) ** 2, axis=1) < r2]
-        assert s[i] <= end[i] <= s[i + 1]
-        assert list(out[s[i]:end[i]]) == list(want)
-        kept += len(want)
-    assert 0 < kept < len(lst)  # the test radius keeps some entries and drops others
+    pad = physics.PAIR_VECTOR
+    padded = np.concatenate([[0], np.cumsum(-(-np.diff(s) // pad) * pad)])
+    for width, starts in ((1, s), (pad, padded)):
+        out, end = np.full(starts[-1], -1, dtype=lst.dtype), np.empty(len(pts), dtype=np.int64)
+        pairs.within_support(moved, moved, s, lst, r2, starts, out, end, width)
+        kept = 0
+        for i in range(len(pts)):
+            seg = lst[s[i]:s[i + 1]]
+            want = seg[np.sum((moved[seg] - moved[i]) ** 2, axis=1) < r2]
+            got = out[starts[i]:end[i]]
+            assert starts[i] <= end[i] <= starts[i + 1]
+            assert list(got[:len(want)]) == list(want)
+            assert len(got) == -(-len(want) // width) * width and np.all(got[len(want):] == i)
+            kept += len(want)
+        assert 0 < kept < len(lst)  # the test radius keeps some entries and drops others
