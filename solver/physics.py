@@ -19,7 +19,7 @@ from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
 from solver.neighbours import cell_coords
-from solver.riemann import limit, limit_fraction, riemann, riemann_given
+from solver.riemann import limit, limit_fraction, riemann_given
 
 #: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
 #: run is detected from its non-finite values, so those must survive), and numpy's error model
@@ -28,7 +28,11 @@ from solver.riemann import limit, limit_fraction, riemann, riemann_given
 #: (division by multiplication with a reciprocal): with it, code compiled afresh and the same
 #: code loaded from numba's cache gave different round-off (dam-break-2d, 75 steps: other state
 #: hashes), so a run resumed on a cold cache was not bit-identical to one on a warm cache. The
-#: loop-invariant divisions are written as products with a reciprocal by hand instead.
+#: loop-invariant divisions are written as products with a reciprocal by hand instead. The same
+#: happened to the vectorized wall loop with the general acoustic solver between two states of
+#: equal pressure and density (``riemann``: P_E - pm cancels, and "reassoc" lets the optimizer do
+#: it differently): ``wall_pair`` writes that solver out. The cold-cache test of
+#: ``tests/solver/test_restart.py`` (2D and 3D) catches a new case.
 PAIR_FASTMATH = frozenset({"nsz", "contract", "afn", "reassoc"})
 #: The pair loops' vector width (AVX2, float64) and padding: ``within_support`` pads each list to a
 #: multiple of it with self-pairs, so a loop never runs scalar code for its last pairs.
@@ -184,7 +188,7 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
         """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
         ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
         in list order: written to ``out[out_start[i]:end[i]]``, followed by self-pairs (index i;
-        ``pa`` is ``pb``) up to a multiple of ``pad`` entries (1: none). A segment of ``out`` holds
+        ``pa`` is ``pb``) up to a multiple of ``pad`` entries (a power of two; 1: none). A segment of ``out`` holds
         its Verlet list rounded up to ``pad`` (``Simulation._alloc_support``).
 
         Called once per step with the step's reach (2h plus the displacement bound), or at every
@@ -203,10 +207,11 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 # for a pair within the support (a slot not past k, so inside i's segment)
                 out[c] = j
                 c += r2 < r2max
-            while (c - out_start[i]) % pad:
-                out[c] = i
-                c += 1
-            end[i] = c
+            # to the next multiple of pad (a power of two: a mask, no integer division per particle)
+            stop = out_start[i] + ((c - out_start[i] + pad - 1) & -pad)
+            for m in range(c, stop):
+                out[m] = i
+            end[i] = stop
 
     @pair_kernel
     def gradients(pos, vel, vol, p, nstart, nend, nlist, prm, gradp, gradu, mut):
@@ -400,7 +405,6 @@ def wall_pressure(p, rho, gradp, i, fx, fy, fz, nx, ny, nz, dx, dy, dz):
     return p + 0.5 * (gd - gn * dn + rho * (fx * nx + fy * ny + fz * nz) * dn)
 
 
-@pair_kernel
 def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wend, wlist, prm, frame, dudt,
                 dvdt):
     """Fluid-wall interactions with fixed boundary particles (free slip).
@@ -420,64 +424,92 @@ def wall_forces(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wst
     meets almost none. Water separates from a wall instead of sticking to it, so the wall
     pressure is clipped at zero. The fluid-wall flux is the wall model's, whatever the
     fluid-fluid solver: impermeability needs its normal-velocity jump. There is no wall shear.
+
+    Dispatches to the loop compiled for ``prm``'s dims, kernel and wall model (``wall_kernel``).
     """
-    r2max = 4.0 * prm.h * prm.h
-    for i in prange(wstart.shape[0] - 1):
-        fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
-        ax = ay = az = 0.0
-        dv = 0.0
-        for k in range(wstart[i], wend[i]):
-            w = wlist[k]
-            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
-                                                               prm, fx, fy, fz, r2max, i, w)
-            if not ok:
-                continue
-            nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
-            ax -= 2.0 * pe * gw * ex
-            ay -= 2.0 * pe * gw * ey
-            az -= 2.0 * pe * gw * ez
-            # the volume follows the mirror of the particle's own normal velocity: the wall
-            # compresses an approaching particle as a fluid neighbour would, whatever the
-            # reconstruction made of the impedance term
-            dv += (ue - ul - (un - uw) * (nx * ex + ny * ey + nz * ez)) * gw
-        inv_rho = 1.0 / rho[i]
-        dudt[i, 0] += ax * inv_rho
-        dudt[i, 1] += ay * inv_rho
-        dudt[i, 2] += az * inv_rho
-        dvdt[i] += 2.0 * vol[i] * dv
+    wall_kernel(prm.dims, prm.kernel, prm.wall)(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart,
+                                                wend, wlist, prm, frame, dudt, dvdt)
+
+
+@functools.cache
+def wall_kernel(dims: int, kernel: int, wall: int):
+    """``wall_forces`` compiled for one dims, kernel and wall model (constants of the closure, as
+    in ``pair_kernels``), so the pair loop has no branch on them and vectorizes; in 2D (x = 0)
+    the x component of the acceleration is not accumulated."""
+    three = dims == 3
+
+    @pair_kernel
+    def wall_forces_loop(pos, vel, vol, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, wstart, wend, wlist, prm, frame,
+                         dudt, dvdt):
+        """``wall_forces`` (adds to ``dudt``, ``dvdt``). The pair loop has no branch: a pair beyond
+        the support adds exact zeros (``wall_pair``'s gw is 0 there)."""
+        r2max = 4.0 * prm.h * prm.h
+        inv_h, inv_c0 = 1.0 / prm.h, 1.0 / prm.c0
+        for i in prange(wstart.shape[0] - 1):
+            fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
+            ax = ay = az = 0.0
+            dv = 0.0
+            for k in range(wstart[i], wend[i]):
+                w = np.uint64(wlist[k])
+                inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(
+                    wall, kernel, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, inv_h, inv_c0, fx, fy,
+                    fz, r2max, i, w)
+                nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
+                s = -2.0 * pe * gw
+                if three:
+                    ax += s * ex
+                ay += s * ey
+                az += s * ez
+                # the volume follows the mirror of the particle's own normal velocity: the wall
+                # compresses an approaching particle as a fluid neighbour would, whatever the
+                # reconstruction made of the impedance term
+                dv += (ue - ul - (un - uw) * (nx * ex + ny * ey + nz * ez)) * gw
+            inv_rho = 1.0 / rho[i]
+            dudt[i, 0] += ax * inv_rho
+            dudt[i, 1] += ay * inv_rho
+            dudt[i, 2] += az * inv_rho
+            dvdt[i] += 2.0 * vol[i] * dv
+
+    return wall_forces_loop
 
 
 @njit(cache=True, inline="always")
-def wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, fx, fy, fz, r2max, i, w):
-    """The fluid-wall pair (i, w) of ``wall_forces``: (inside, P_E clipped at zero, U_E, u_L,
-    u.n, u_w.n, e = unit vector from i to w, |grad W| V_w).
+def wall_pair(wall, kernel, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, inv_h, inv_c0, fx, fy, fz,
+              r2max, i, w):
+    """The fluid-wall pair (i, w) of ``wall_forces`` for the wall model ``wall`` and ``kernel``
+    (``Params`` codes): (inside: 1.0 within the support, else 0.0; P_E clipped at zero, U_E, u_L,
+    u.n, u_w.n, e = unit vector from i to w, |grad W| V_w, which is 0 outside the support).
 
-    The wall pushes particle i with 2 P_E |grad W| V_w V_i along -e; ``wall_load`` sums the
-    reaction onto the wall with the same pairs.
+    Branch-free, so that the loops over a particle's wall pairs vectorize: a pair outside the
+    support is evaluated at a safe distance and carries gw = 0. The wall pushes particle i with
+    2 P_E |grad W| V_w V_i along -e; ``wall_load`` sums the reaction onto the wall with the same
+    pairs.
     """
     dx, dy, dz, r2 = pair_vector(pos, i, wpos, w)
-    if r2 >= r2max:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    r = math.sqrt(r2)
+    inside = 1.0 if (r2 < r2max) & (r2 > 0.0) else 0.0
+    r = math.sqrt(r2 if r2 > 0.0 else r2max)
     inv_r = 1.0 / r
     ex, ey, ez = dx * inv_r, dy * inv_r, dz * inv_r
     nx, ny, nz = wnrm[w, 0], wnrm[w, 1], wnrm[w, 2]
-    gw = -kernel_f(prm.kernel, r * (1.0 / prm.h), prm.alpha, prm.h) * r * wvol[w]
+    gw = -kernel_f(kernel, r * inv_h, prm.alpha, prm.h) * r * wvol[w] * inside
     ul = vel[i, 0] * ex + vel[i, 1] * ey + vel[i, 2] * ez
     un = vel[i, 0] * nx + vel[i, 1] * ny + vel[i, 2] * nz
     s = max(nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - woff[w], 0.0)
-    uw = wall_normal_velocity(prm.wall, un, s, gradu, i, nx, ny, nz)
+    uw = wall_normal_velocity(wall, un, s, gradu, i, nx, ny, nz)
     ur = ul - 2.0 * uw * (nx * ex + ny * ey + nz * ez)
-    if prm.wall == 0:
+    if wall == 0:
         pm = wall_pressure(p[i], rho[i], gradp, i, fx, fy, fz, nx, ny, nz, dx, dy, dz)
     else:
         pm = p[i] + 0.5 * rho[i] * (fx * dx + fy * dy + fz * dz)
-    pe, ue = riemann(0, pm, ul, rho[i], pm, ur, rho[i], prm.c0)
-    if prm.wall == 2:  # the impedance part scaled by min(K du, c0) / c0
-        du = ul - ur
-        pe = pm + (pe - pm) * min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) * (1.0 / prm.c0)
-    pe = max(pe, 0.0)  # a wall pushes but never holds water in tension
-    return True, pe, ue, ul, un, uw, ex, ey, ez, gw
+    # the acoustic solver with both sides at (pm, rho_i): P_E = pm + rho_i c0 (u_L - u_R) / 2,
+    # U_E = (u_L + u_R) / 2, written out (nothing for the optimizer to cancel)
+    du = ul - ur
+    imp = 0.5 * rho[i] * prm.c0 * du
+    if wall == 2:  # the impedance part scaled by min(K du, c0) / c0
+        imp *= min(WALL_LOWDISS_K * max(du, 0.0), prm.c0) * inv_c0
+    pe = max(pm + imp, 0.0)  # a wall pushes but never holds water in tension
+    ue = 0.5 * (ul + ur)
+    return inside, pe, ue, ul, un, uw, ex, ey, ez, gw
 
 
 @serial_pair_kernel
@@ -509,9 +541,10 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
             b0, b1 = map_start[w], map_start[w + 1]
             if b0 == b1:
                 continue
-            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
-                                                               prm, fx, fy, fz, r2max, i, w)
-            if not ok or pe == 0.0:
+            inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(
+                prm.wall, prm.kernel, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, 1.0 / prm.h,
+                1.0 / prm.c0, fx, fy, fz, r2max, i, w)
+            if inside == 0.0 or pe == 0.0:
                 continue
             load = pair_load(pe, gw, vol[i], ex, ey, ez, wnrm, w)
             for m in range(b0, b1):
@@ -543,9 +576,10 @@ def uniform_wall_load(wpos, wnrm, woff, wvol, sel, pts, vol, prm, out):
         w = sel[k]
         acc = 0.0
         for i in range(n):
-            ok, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(pts, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
-                                                               prm, 0.0, 0.0, 0.0, r2max, i, w)
-            if ok:
+            inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(
+                prm.wall, prm.kernel, pts, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, 1.0 / prm.h,
+                1.0 / prm.c0, 0.0, 0.0, 0.0, r2max, i, w)
+            if inside != 0.0:
                 acc += pair_load(pe, gw, vol, ex, ey, ez, wnrm, w)
         out[k] = acc
 

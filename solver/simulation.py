@@ -91,6 +91,7 @@ class Simulation:
         self.prm = make_params(case)
         #: the fluid-fluid pair loops compiled for the case's dims and scheme (``physics.pair_kernels``)
         self.pairs = physics.pair_kernels(case.dims, self.prm.kernel, self.prm.riemann, self.prm.limiter)
+        self.wall_forces = physics.wall_kernel(case.dims, self.prm.kernel, self.prm.wall)
         self.dt = case.dt
         self.motion = motion_from_case(case)
         self.pivot = np.array(case.motion.pivot, dtype=np.float64)
@@ -248,9 +249,9 @@ class Simulation:
         self.pairs.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
                                 self.ff_in_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
-        physics.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
-                            self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,
-                            self.dvdt)
+        self.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
+                         self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,
+                         self.dvdt)
         t0 = tm.add("fluid_wall", t0)
         physics.wall_repulsion(pos, self.tank.normals, self.tank.offsets, *self.repulsion, self.dudt)
         physics.body_forces(pos, vel, frame, prm.dims, self.dudt)

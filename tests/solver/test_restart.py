@@ -151,19 +151,23 @@ def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
     assert build_case(checkpoint_case(stored)).resolution.wall == stored["resolution"]["wall"]
 
 
-def test_cold_numba_cache_gives_the_same_run(tmp_path):
+@pytest.mark.parametrize("case,over", [("dam-break-2d", []), ("sloshing-3d", ["resolution.H_over_dr=10"])])
+def test_cold_numba_cache_gives_the_same_run(tmp_path, case, over):
     """A run compiled afresh (an empty numba cache, as on a new machine or after an upgrade)
     ends in the same state (positions, velocities, volumes of its last checkpoint), bit for bit,
-    as the same run loading the compiled kernels from the cache: otherwise a run resumed after its cache was cleared (or on another node) would not
-    continue the same round-off. With the "arcp" fast-math flag the two differed in the dam
-    break (see ``physics.PAIR_FASTMATH``): the state after 75 steps shows it."""
+    as the same run loading the compiled kernels from the cache: otherwise a run resumed after its
+    cache was cleared (or on another node) would not continue the same round-off. With the "arcp"
+    fast-math flag the two differed in the dam break, and so did the vectorized wall loop with
+    the general acoustic solver (see ``physics.PAIR_FASTMATH``): the state after 75 steps shows it.
+    The 2D and 3D loops are compiled apart, so both are run (3D at H/dr 10, 56 steps)."""
     exe = os.path.join(os.path.dirname(sys.executable), "slosh")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"),
            "NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", "2")}
+    sets = [a for o in ["time.t_end=0.05", *over] for a in ("--set", o)]
     got = []
     for name in ("cold", "warm"):
-        r = subprocess.run([exe, "run", "dam-break-2d", "--out", str(tmp_path / name), "--quiet", "--set",
-                            "time.t_end=0.05"], capture_output=True, text=True, timeout=900, env=env)
+        r = subprocess.run([exe, "run", case, "--out", str(tmp_path / name), "--quiet", *sets], capture_output=True,
+                           text=True, timeout=900, env=env)
         assert r.returncode == 0, r.stderr
         (ck,) = (tmp_path / name / "checkpoints").glob("ckpt_*.h5")  # the run's end
         with h5py.File(ck) as f:  # the sensors are dry this early: compare the state itself

@@ -79,3 +79,46 @@ def test_lowdiss_wall_keeps_the_water_hammer_and_spares_slow_motion():
         fo, ld = _floor_push("riemann-first-order", un), _floor_push("riemann-lowdiss", un)
         assert fo > 0.0
         assert lo <= ld / fo <= hi, (un, ld / fo)
+
+
+@pytest.mark.parametrize("wall", sorted(WALL_MODELS))
+def test_wall_pair_is_the_acoustic_solver_between_mirrored_states(wall):
+    """``wall_pair`` writes the acoustic solver with both sides at the midpoint pressure out (so
+    that its vectorized loop compiles the same afresh and from numba's cache): P_E and U_E equal
+    ``riemann`` between (pm, u_L, rho_i) and (pm, u_R, rho_i), the low-dissipation wall's
+    impedance part scaled, P_E clipped at zero, at random approaching and receding states."""
+    from solver.kernels import kernel_norm
+    from solver.physics import WALL_LOWDISS_K, Params, wall_pair
+    from solver.riemann import riemann
+
+    rng = np.random.default_rng(7)
+    code, dr, c0 = WALL_MODELS[wall], 0.01, 20.0
+    h = 1.5 * dr
+    prm = Params(dims=3, kernel=0, riemann=0, limiter=0, wall=code, h=h, alpha=kernel_norm(0, 3, h), c0=c0,
+                 rho0=1000.0, mu=0.0, smag=0.0, kvisc=10.0)
+    wpos, wnrm, woff, wvol = np.array([[0.0, 0.0, -0.5 * dr]]), np.array([[0.0, 0.0, 1.0]]), np.zeros(1), np.full(1, dr**3)
+    checked = 0
+    for _ in range(200):
+        pos = np.array([[rng.uniform(-dr, dr), rng.uniform(-dr, dr), rng.uniform(0.2, 1.2) * dr]])
+        vel = rng.normal(0.0, 2.0, (1, 3))
+        rho, p = np.array([rng.uniform(990.0, 1010.0)]), np.array([rng.uniform(-200.0, 5000.0)])
+        gradp, gradu = rng.normal(0.0, 1e4, (1, 3)), rng.normal(0.0, 50.0, (1, 9))
+        f = (0.0, 0.0, -9.81)
+        inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(code, 0, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff,
+                                                               wvol, prm, 1.0 / h, 1.0 / c0, *f, 4 * h * h, 0, 0)
+        if inside == 0.0:
+            assert gw == 0.0
+            continue
+        d = wpos[0] - pos[0]
+        if code == WALL_MODELS["riemann-muscl"]:
+            pm = wall_pressure(p[0], rho[0], gradp, 0, *f, *wnrm[0], *d)
+        else:
+            pm = p[0] + 0.5 * rho[0] * float(np.dot(f, d))
+        ur = ul - 2.0 * uw * (ez * wnrm[0, 2])
+        want_pe, want_ue = riemann(0, pm, ul, rho[0], pm, ur, rho[0], c0)
+        if code == WALL_MODELS["riemann-lowdiss"]:
+            want_pe = pm + (want_pe - pm) * min(WALL_LOWDISS_K * max(ul - ur, 0.0), c0) / c0
+        assert pe == pytest.approx(max(want_pe, 0.0), rel=1e-12, abs=1e-9)
+        assert ue == pytest.approx(want_ue, rel=1e-12, abs=1e-12)
+        checked += 1
+    assert checked > 100
