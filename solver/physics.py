@@ -695,31 +695,33 @@ def _min_eig_sym(m00, m01, m02, m11, m12, m22, dims):
 
 
 @njit(cache=True, inline="always")
-def _shift_sums(acc, pos, i, pb, vb, own, start, lst, prm, r2max, w_dr):
-    """``acc`` plus the pairs of i with the points ``pb`` listed in (start, lst): the six
+def _shift_sums(three, kernel, acc, pos, i, pb, vb, own, k0, k1, lst, prm, inv_h, inv_w_dr):
+    """``acc`` plus the pairs of i with the points ``pb`` listed in ``lst[k0:k1]``: the six
     entries of sum d (x) grad_i W V_j (d = r_j - r_i) and sum [1 + R (W / W(dr))^4] grad_i W
     V_j (``shifting_field``); with ``own`` every V_j is V_i (boundary particles: the water
-    continued into the wall at particle i's density)."""
+    continued into the wall at particle i's density). Branch-free: a pair beyond the support adds
+    exact zeros (W and F are 0 there), and so does i itself (d = 0). In 2D (``three`` False) the x
+    entries are not accumulated."""
     m00, m01, m02, m11, m12, m22, tx, ty, tz = acc
-    for k in range(start[i], start[i + 1]):
-        j = lst[k]
-        dx, dy, dz, r2 = pair_vector(pos, i, pb, j)
-        if r2 >= r2max or r2 == 0.0:
-            continue
-        q = math.sqrt(r2) * (1.0 / prm.h)
-        f = -kernel_f(prm.kernel, q, prm.alpha, prm.h) * (vb[i] if own else vb[j])
-        gx, gy, gz = f * dx, f * dy, f * dz
-        m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
-        wr = kernel_w(prm.kernel, q, prm.alpha) * (1.0 / w_dr)
+    for k in range(k0, k1):
+        j = np.uint64(lst[k])
+        dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pb, j)
+        q = math.sqrt(r2) * inv_h
+        f = -kernel_f(kernel, q, prm.alpha, prm.h) * (vb[i] if own else vb[j])
+        gy, gz = f * dy, f * dz
+        wr = kernel_w(kernel, q, prm.alpha) * inv_w_dr
         c = 1.0 + 0.2 * wr * wr * wr * wr
-        tx += c * gx
+        if three:
+            gx = f * dx
+            m00, m01, m02 = m00 + dx * gx, m01 + dx * gy, m02 + dx * gz
+            tx += c * gx
+        m11, m12, m22 = m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
         ty += c * gy
         tz += c * gz
     return m00, m01, m02, m11, m12, m22, tx, ty, tz
 
 
-@pair_kernel
-def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh):
+def shifting_field(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh):
     """First pass of the particle shifting of delta+-SPH (Sun, Colagrossi, Marrone & Zhang 2017).
 
     ``lam[i]``: the smallest eigenvalue of sum_j (r_j - r_i) (x) grad_i W_ij V_j over the fluid
@@ -728,21 +730,44 @@ def shifting_field(pos, vol, nstart, nlist, wpos, wstart, wlist, prm, w_dr, lam,
     the shift direction before its scale. The boundary particles complete the support, so a
     wall does not read as a free surface and the shift along it is that of full support; they
     count with particle i's volume, else compressed water next to a wall would be pushed off it.
+    The fluid pairs of i are ``nlist[nstart[i]:nend[i]]`` (the Verlet lists, or those within the
+    support: a pair beyond it adds exact zeros), its wall pairs its Verlet list ``wlist[wstart[i]:
+    wstart[i + 1]]``.
+
+    Dispatches to the loop compiled for ``prm``'s dims and kernel (``shift_kernel``).
     """
-    r2max = 4.0 * prm.h * prm.h
-    for i in prange(nstart.shape[0] - 1):
-        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        acc = _shift_sums(acc, pos, i, pos, vol, False, nstart, nlist, prm, r2max, w_dr)
-        acc = _shift_sums(acc, pos, i, wpos, vol, True, wstart, wlist, prm, r2max, w_dr)
-        m00, m01, m02, m11, m12, m22, tx, ty, tz = acc
-        lam[i] = _min_eig_sym(m00, m01, m02, m11, m12, m22, prm.dims)
-        dsh[i, 0] = 0.0 if prm.dims == 2 else -tx
-        dsh[i, 1] = -ty
-        dsh[i, 2] = -tz
+    shift_kernel(prm.dims, prm.kernel)(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh)
+
+
+@functools.cache
+def shift_kernel(dims: int, kernel: int):
+    """``shifting_field`` compiled for one dims and kernel (constants of the closure, as in
+    ``pair_kernels``). LLVM packs its wall-pair loop; it leaves the fluid-pair loop scalar (its
+    cost model: three gathers per pair for little arithmetic), which visits the pairs within the
+    support only (``Simulation._shift``)."""
+    three = dims == 3
+
+    @pair_kernel
+    def shifting_field_loop(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, w_dr, lam, dsh):
+        """``shifting_field``."""
+        inv_h, inv_w_dr = 1.0 / prm.h, 1.0 / w_dr
+        for i in prange(nstart.shape[0] - 1):
+            acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            acc = _shift_sums(three, kernel, acc, pos, i, pos, vol, False, nstart[i], nend[i], nlist, prm, inv_h,
+                              inv_w_dr)
+            acc = _shift_sums(three, kernel, acc, pos, i, wpos, vol, True, wstart[i], wstart[i + 1], wlist, prm, inv_h,
+                              inv_w_dr)
+            m00, m01, m02, m11, m12, m22, tx, ty, tz = acc
+            lam[i] = _min_eig_sym(m00, m01, m02, m11, m12, m22, dims)
+            dsh[i, 0] = -tx if three else 0.0
+            dsh[i, 1] = -ty
+            dsh[i, 2] = -tz
+
+    return shifting_field_loop
 
 
 @pair_kernel
-def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spray, normals, offsets, out):
+def shifting(pos, vol, nstart, nend, nlist, prm, lam, dsh, scale, lam_surface, lam_spray, normals, offsets, out):
     """Second pass: the shift dr_i = scale dsh_i (``shifting_field``), scale = CFL Ma (2h)^2.
 
     A particle is at the free surface when its lambda or a fluid neighbour's (``lam``, ghosts
@@ -753,7 +778,8 @@ def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spr
     the wall model alone sets how water lies against a wall (shifted against the boundary
     lattice, compressed water next to a wall would be moved off it or onto it, and at the
     contact line the boundary particles above the water push the surface off the wall). A
-    particle with lambda below ``lam_spray`` (drops, thin jets) is not shifted.
+    particle with lambda below ``lam_spray`` (drops, thin jets) is not shifted. The fluid pairs
+    are listed as in ``shifting_field``.
     """
     r2max = 4.0 * prm.h * prm.h
     for i in prange(nstart.shape[0] - 1):
@@ -762,7 +788,7 @@ def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spr
             ox = oy = oz = 0.0
         else:
             near = lam[i] < lam_surface
-            for k in range(nstart[i], nstart[i + 1]):
+            for k in range(nstart[i], nend[i]):
                 if near:
                     break
                 j = nlist[k]
@@ -771,7 +797,7 @@ def shifting(pos, vol, nstart, nlist, prm, lam, dsh, scale, lam_surface, lam_spr
                     near = 0.0 < r2 < r2max
             gx = gy = gz = 0.0  # grad lambda, needed at the surface only
             if near:
-                for k in range(nstart[i], nstart[i + 1]):
+                for k in range(nstart[i], nend[i]):
                     j = nlist[k]
                     dx, dy, dz, r2 = pair_vector(pos, i, pos, j)
                     if r2 >= r2max or r2 == 0.0:

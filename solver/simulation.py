@@ -92,6 +92,7 @@ class Simulation:
         #: the fluid-fluid pair loops compiled for the case's dims and scheme (``physics.pair_kernels``)
         self.pairs = physics.pair_kernels(case.dims, self.prm.kernel, self.prm.riemann, self.prm.limiter)
         self.wall_forces = physics.wall_kernel(case.dims, self.prm.kernel, self.prm.wall)
+        self.shifting_field = physics.shift_kernel(case.dims, self.prm.kernel)
         self.dt = case.dt
         self.motion = motion_from_case(case)
         self.pivot = np.array(case.motion.pivot, dtype=np.float64)
@@ -303,14 +304,20 @@ class Simulation:
         self.pos_s[:n] = p.pos
         self.vol_s[:n] = p.vol
         self.exchange_ghosts(self.pos_s, self.vol_s)
-        physics.shifting_field(self.pos_s, self.vol_s, self.ff_start, self.ff_list, self.wall_pos, self.fw_start,
-                               self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
+        # both passes over the pairs within 2h at the new positions (about half of the Verlet
+        # lists' entries; the stage lists are remade at the next step's first stage)
+        h2 = 4.0 * self.case.h * self.case.h
+        self.pairs.within_support(self.pos_s, self.pos_s, self.ff_start, self.ff_list, h2, self.ff_in_start, self.ff_in,
+                                  self.ff_end, physics.PAIR_VECTOR)
+        self.shifting_field(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
+                            self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
         self.exchange_ghosts(self.lam)
         # CFL Ma (2h)^2 = 4 h U dt (dt = CFL h / c0), Ma = U / c0 with U the step's speed bound,
         # at most SHIFT_MACH_MAX: the Mach number delta+-SPH is designed for
         scale = 4.0 * self.case.h * min(umax, SHIFT_MACH_MAX * self.case.fluid.c0) * self.dt
-        physics.shifting(self.pos_s, self.vol_s, self.ff_start, self.ff_list, self.prm, self.lam, self.dsh, scale,
-                         SHIFT_LAMBDA_SURFACE, SHIFT_LAMBDA_SPRAY, self.tank.normals, self.tank.offsets, self.shift)
+        physics.shifting(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.prm, self.lam, self.dsh,
+                         scale, SHIFT_LAMBDA_SURFACE, SHIFT_LAMBDA_SPRAY, self.tank.normals, self.tank.offsets,
+                         self.shift)
         p.pos += self.shift
         self.times.add("shifting", t0)
 

@@ -1,4 +1,5 @@
-"""What the compiler made of the fluid-fluid pair loops (``physics.pair_kernels``), in 2D and 3D.
+"""What the compiler made of the pair loops (``physics.pair_kernels``, ``wall_kernel``, ``shift_kernel``), in 2D
+and 3D.
 
     python -m tests.bench.pair_codegen
 
@@ -46,10 +47,12 @@ def main() -> None:
     from solver.simulation import Simulation
 
     for dims in (2, 3):
-        sim = Simulation(build_case(bench_case(dims, 500, 2.0 if dims == 2 else 1.5)))
+        sim = Simulation(build_case(bench_case(dims, 500, 2.0 if dims == 2 else 1.5, "delta-plus")))
         sim.advance(0.0)  # compiles the kernels for the case's argument types
-        for name in ("within_support", "gradients", "fluid_forces"):
-            asm = "\n".join(getattr(sim.pairs, name).inspect_asm().values())
+        loops = {name: getattr(sim.pairs, name) for name in ("within_support", "gradients", "fluid_forces")}
+        loops.update(wall_forces=sim.wall_forces, shifting_field=sim.shifting_field)
+        for name, loop in loops.items():
+            asm = "\n".join(loop.inspect_asm().values())
             print(json.dumps({"dims": dims, "kernel": name, **counts(asm)}))
 
 

@@ -7,8 +7,8 @@ Steps the case 3 times (so the stage arrays hold a real state), then times ``gra
 first order and with the centred flux too (what the reconstruction and the solver cost), in
 interleaved rounds of 10 calls, CPU time. Prints one JSON line: per variant the minimum and the
 median over the rounds [ns per list entry within the step's pair lists and call; the padding's
-self-pairs are not counted as entries, their cost is]. Run it pinned
-to one core with one thread (``NUMBA_NUM_THREADS=1 taskset -c 0 ...``).
+self-pairs are not counted as entries, their cost is]. Run it pinned to one core with one thread
+(``NUMBA_NUM_THREADS=1 taskset -c 0 ...``).
 """
 
 from __future__ import annotations

@@ -15,11 +15,11 @@ def _still(dims: int = 2) -> Simulation:
 
 def _shift(sim: Simulation, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(shift for a unit scale, the raw field before the surface treatment, lambda) at ``pos``."""
-    physics.shifting_field(pos, sim.p.vol, sim.ff_start, sim.ff_list, sim.wall_pos, sim.fw_start, sim.fw_list,
-                           sim.prm, sim.w_dr, sim.lam, sim.dsh)
+    physics.shifting_field(pos, sim.p.vol, sim.ff_start, sim.ff_start[1:], sim.ff_list, sim.wall_pos, sim.fw_start,
+                           sim.fw_list, sim.prm, sim.w_dr, sim.lam, sim.dsh)
     out = np.zeros((sim.n, 3))
-    physics.shifting(pos, sim.p.vol, sim.ff_start, sim.ff_list, sim.prm, sim.lam, sim.dsh, 1.0, SHIFT_LAMBDA_SURFACE,
-                     SHIFT_LAMBDA_SPRAY, sim.tank.normals, sim.tank.offsets, out)
+    physics.shifting(pos, sim.p.vol, sim.ff_start, sim.ff_start[1:], sim.ff_list, sim.prm, sim.lam, sim.dsh, 1.0,
+                     SHIFT_LAMBDA_SURFACE, SHIFT_LAMBDA_SPRAY, sim.tank.normals, sim.tank.offsets, out)
     return out, sim.dsh.copy(), sim.lam.copy()
 
 
