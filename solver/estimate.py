@@ -8,18 +8,19 @@ from solver.initial import initial_particles
 from solver.scaling import Froude
 
 #: CPU-efficiency [us] measured by `slosh bench --particles 100000 --steps 10 --dims D --h-over-dr X`
-#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, the vectorized fluid_forces; median of four
-#: runs interleaved with those below, this VM drifting by +-25 %: 3D 12.45, 14.37, 17.85, 14.27 us,
-#: 2D 6.07, 4.81, 5.33, 4.17 us), at each dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with
-#: the neighbour count, (h/dr)^dims. (Earlier on 2026-12-18, scalar loops: 19.6 and 6.8 us;
-#: 2026-12-17: 31.7 and 13.4 us; Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05, 5.6 us 2D at 1.5.)
-MEASURED_EFFICIENCY_US = {3: (14.3, 1.5), 2: (5.1, 2.0)}
+#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, the loops over whole vectors, the packed
+#: wall loop: 3D 12.43, 12.47, 13.19 us, 2D 3.95, 4.19 us, interleaved with those below), at each
+#: dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with the neighbour count, (h/dr)^dims.
+#: (Earlier on 2026-12-18: 14.3 and 5.1 us with the first vectorized fluid_forces, 19.6 and 6.8 us
+#: with scalar loops; 2026-12-17: 31.7 and 13.4 us; Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05,
+#: 5.6 us 2D at 1.5.)
+MEASURED_EFFICIENCY_US = {3: (12.5, 1.5), 2: (4.1, 2.0)}
 
 #: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
-#: delta-plus` against `--shifting none`, two interleaved pairs each: 2D 7.14 / 5.33 and
-#: 5.88 / 4.17 us; 3D 18.51 / 17.85 and 17.79 / 14.27 us). The shifting loops are still scalar, so
-#: their share grew when fluid_forces was vectorized (before: 2D 1.10, 3D 1.08)
-SHIFTING_COST = {2: 1.37, 3: 1.14}
+#: delta-plus` against `--shifting none`, interleaved: 2D 4.94 / 3.95 and 5.19 / 4.19 us, 3D one
+#: pair 15.60 / 13.19 us). The shifting passes visit the pairs within 2h (before: the Verlet
+#: lists, 2D 1.37, 3D 1.14; before the vectorized fluid_forces 1.10 and 1.08)
+SHIFTING_COST = {2: 1.24, 3: 1.18}
 
 #: the paper's Table 2 (ship scale): particles, dt [ms], iterations [millions], CPU cost [days]
 PAPER_TABLE2 = {
