@@ -30,8 +30,8 @@ from solver.riemann import limit, limit_fraction, riemann_given
 #: hashes), so a run resumed on a cold cache was not bit-identical to one on a warm cache. The
 #: loop-invariant divisions are written as products with a reciprocal by hand instead. The same
 #: happened to the vectorized wall loop with the general acoustic solver between two states of
-#: equal pressure and density (``riemann``: P_E - pm cancels, and "reassoc" lets the optimizer do
-#: it differently): ``wall_pair`` writes that solver out. The cold-cache test of
+#: equal pressure and density (``riemann``, where P_E - pm cancels; with "reassoc" the optimizer
+#: may do that differently in the two builds, a guess): ``wall_pair`` writes that solver out. The cold-cache test of
 #: ``tests/solver/test_restart.py`` (2D and 3D) catches a new case.
 PAIR_FASTMATH = frozenset({"nsz", "contract", "afn", "reassoc"})
 #: The pair loops' vector width (AVX2, float64) and padding: ``within_support`` pads each list to a
@@ -188,8 +188,8 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
         """The entries of the Verlet lists (``start``, ``lst``: the neighbours in ``pb`` of the points
         ``pa``, search radius 2h + skin) that lie within the support, |r_j - r_i|^2 < ``r2max``,
         in list order: written to ``out[out_start[i]:end[i]]``, followed by self-pairs (index i;
-        ``pa`` is ``pb``) up to a multiple of ``pad`` entries (a power of two; 1: none). A segment of ``out`` holds
-        its Verlet list rounded up to ``pad`` (``Simulation._alloc_support``).
+        ``pa`` is ``pb``) up to a multiple of ``pad`` entries (a power of two; 1: none). A segment
+        of ``out`` holds its Verlet list rounded up to ``pad`` (``Simulation._alloc_support``).
 
         Called once per step with the step's reach (2h plus the displacement bound), or at every
         stage with 2h in fast flow (``Simulation.advance``), so that the pair kernels visit only the

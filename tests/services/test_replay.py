@@ -31,8 +31,11 @@ def recording(stack, tmp_path_factory):
     rec_dir = tmp_path / "rec"
     stack.recorder(rec_dir)
     out = tmp_path / "run"
-    r = stack.run("run", *CASE, "--set", "time.t_end=0.3", "--out", str(out), "--quiet", "--threads", "1",
-                  "--stream", "--job", "orig", "--connect", stack.endpoint)
+    # 1.2 s = 1,072 steps, more than four full probe batches of solver.run.PROBE_BATCH samples
+    # whatever the solver's speed (the half-second flushes only add batches): the gap test drops
+    # the second and third
+    r = stack.run("run", *CASE, "--set", "time.t_end=1.2", "--set", "output.snapshot_every=0.4", "--out", str(out),
+                  "--quiet", "--threads", "1", "--stream", "--job", "orig", "--connect", stack.endpoint)
     assert r.returncode == 0, r.stderr
     wait_closed(rec_dir / "orig")
     return rec_dir / "orig", out
@@ -86,9 +89,20 @@ def test_bad_files_clear_errors(stack, recording, tmp_path):
         r = stack.run(*cmd)
         assert r.returncode == 2 and r.stderr.startswith("error: ") and "Traceback" not in r.stderr, (cmd, r.stderr)
         assert str(junk) in r.stderr or "nothing" in r.stderr
-    seg = sorted(job_dir.glob("*.mcap"))[0]
+    # a segment cut mid-chunk: the recording rewritten with one chunk closed halfway (as the
+    # recorder's periodic flush does), then cut within the second chunk
+    recs = list(iter_recording([job_dir]))
+    w = SegmentWriter(tmp_path / "whole-000000.mcap", "orig")
+    for k, rec in enumerate(recs):
+        w.write(rec.topic, rec.stream, Envelope(rec.seq, rec.epoch, -1, rec.publish_time), rec.data, rec.log_time)
+        if k == len(recs) // 2:
+            w.flush()
+            first = w.path.stat().st_size
+    w.flush()
+    second = w.path.stat().st_size
+    w.close()
     torn = tmp_path / "torn-000000.mcap"
-    torn.write_bytes(seg.read_bytes()[: seg.stat().st_size * 2 // 3])  # a segment cut mid-chunk
+    torn.write_bytes(w.path.read_bytes()[: (first + second) // 2])
     r = stack.run("mcap", "verify", str(torn))
     assert r.returncode in (0, 1) and "UNFINISHED, salvaged" in r.stdout, r.stdout + r.stderr
     r = stack.run("mcap", "export", str(job_dir), "--to", str(tmp_path / "p.txt"))
