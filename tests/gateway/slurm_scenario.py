@@ -128,7 +128,10 @@ def main(root: Path) -> int:
         data, port = root / "gw-limit", 18081
         data.mkdir()
         base = f"http://127.0.0.1:{port}"
-        gateways.append(start_gateway(data, port, env={**env, "SLOSH_GATEWAY_SLURM_TIME": "2", "SLOSH_GATEWAY_SLURM_GRACE": "90"}))
+        # a 3-minute limit and USR1 90 s before it: Slurm may send the signal up to 60 s early (its
+        # event resolution, sbatch(1) --signal), so with a 2-minute limit it could come as the batch
+        # script starts, before the run handles it (seen once: the job died of signal 10 at 64 ms)
+        gateways.append(start_gateway(data, port, env={**env, "SLOSH_GATEWAY_SLURM_TIME": "3", "SLOSH_GATEWAY_SLURM_GRACE": "90"}))
         jid = call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "overrides": QUICK["overrides"][:1] + ["time.t_end=200"]})[1]["jobID"]
         wait_state(base, jid, {"running"}, 120)
         first = slurm_id(data, jid)
@@ -147,7 +150,7 @@ def main(root: Path) -> int:
         assert "paused at step" in log, log[-2000:]  # checkpointed before the limit
         assert any(f"slurm job {new} on" in ln and " resume " in ln for ln in log.splitlines()), log[-2000:]
         assert "time limit" in (j["message"] or ""), j
-        step(f"checkpointed {time.monotonic() - t0:.0f} s into a 2-minute limit and resubmitted as Slurm job "
+        step(f"checkpointed {time.monotonic() - t0:.0f} s into a 3-minute limit and resubmitted as Slurm job "
              f"{slurm_id(data, jid)}: {j['message'] or ''}")
         assert call(base, "POST", f"/v1/jobs/{jid}/cancel")[0] == 200
         assert wait_state(base, jid, {"cancelled", "failed", "completed"}, 120)["status"] == "cancelled"
