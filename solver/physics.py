@@ -529,6 +529,7 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
     Loops over the first ``wstart.shape[0] - 1`` particles (a rank's own).
     """
     r2max = 4.0 * prm.h * prm.h
+    inv_h, inv_c0 = 1.0 / prm.h, 1.0 / prm.c0
     inv_q = 1.0 / quantum
     big = 4.0e18
     for i in range(wstart.shape[0] - 1):
@@ -542,8 +543,8 @@ def wall_load(pos, vel, vol, mass, rho, p, gradp, gradu, wpos, wnrm, woff, wvol,
             if b0 == b1:
                 continue
             inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(
-                prm.wall, prm.kernel, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, 1.0 / prm.h,
-                1.0 / prm.c0, fx, fy, fz, r2max, i, w)
+                prm.wall, prm.kernel, pos, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, inv_h, inv_c0,
+                fx, fy, fz, r2max, i, w)
             if inside == 0.0 or pe == 0.0:
                 continue
             load = pair_load(pe, gw, vol[i], ex, ey, ez, wnrm, w)
@@ -569,6 +570,7 @@ def uniform_wall_load(wpos, wnrm, woff, wvol, sel, pts, vol, prm, out):
     at rest in a uniform unit pressure and no body force: ``wall_load``'s pair sum with the
     state that gives P_E = 1."""
     r2max = 4.0 * prm.h * prm.h
+    inv_h, inv_c0 = 1.0 / prm.h, 1.0 / prm.c0
     n = pts.shape[0]
     vel, gradp, gradu = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 9))
     rho, p = np.ones(n), np.ones(n)
@@ -577,8 +579,8 @@ def uniform_wall_load(wpos, wnrm, woff, wvol, sel, pts, vol, prm, out):
         acc = 0.0
         for i in range(n):
             inside, pe, ue, ul, un, uw, ex, ey, ez, gw = wall_pair(
-                prm.wall, prm.kernel, pts, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, 1.0 / prm.h,
-                1.0 / prm.c0, 0.0, 0.0, 0.0, r2max, i, w)
+                prm.wall, prm.kernel, pts, vel, rho, p, gradp, gradu, wpos, wnrm, woff, wvol, prm, inv_h, inv_c0,
+                0.0, 0.0, 0.0, r2max, i, w)
             if inside != 0.0:
                 acc += pair_load(pe, gw, vol, ex, ey, ez, wnrm, w)
         out[k] = acc
@@ -713,9 +715,10 @@ def _shift_sums(three, kernel, acc, pos, i, pb, vb, own, k0, k1, lst, prm, inv_h
         c = 1.0 + 0.2 * wr * wr * wr * wr
         if three:
             gx = f * dx
-            m00, m01, m02 = m00 + dx * gx, m01 + dx * gy, m02 + dx * gz
+            m00, m01, m02, m11, m12, m22 = _moments(m00, m01, m02, m11, m12, m22, dx, dy, dz, gx, gy, gz)
             tx += c * gx
-        m11, m12, m22 = m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
+        else:
+            m11, m12, m22 = m11 + dy * gy, m12 + dy * gz, m22 + dz * gz
         ty += c * gy
         tz += c * gz
     return m00, m01, m02, m11, m12, m22, tx, ty, tz

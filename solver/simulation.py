@@ -270,8 +270,8 @@ class Simulation:
         # than the kernels' visits to the pairs beyond 2h
         reach = SUPPORT_MARGIN * self.case.h + 3.0 * umax * dt
         every_stage = reach > STEP_LIST_MAX_REACH * self.case.h
-        h2 = 2.0 * self.case.h
-        support_r2 = h2 * h2 if every_stage else (h2 + reach) ** 2
+        support = 2.0 * self.case.h
+        support_r2 = support * support if every_stage else (support + reach) ** 2
         self.pos_s[:n] = p.pos
         self.vel_s[:n] = p.vel
         self.vol_s[:n] = p.vol
@@ -306,8 +306,8 @@ class Simulation:
         self.exchange_ghosts(self.pos_s, self.vol_s)
         # both passes over the pairs within 2h at the new positions (about half of the Verlet
         # lists' entries; the stage lists are remade at the next step's first stage)
-        h2 = 4.0 * self.case.h * self.case.h
-        self.pairs.within_support(self.pos_s, self.pos_s, self.ff_start, self.ff_list, h2, self.ff_in_start, self.ff_in,
+        support_r2 = 4.0 * self.case.h * self.case.h
+        self.pairs.within_support(self.pos_s, self.pos_s, self.ff_start, self.ff_list, support_r2, self.ff_in_start, self.ff_in,
                                   self.ff_end, physics.PAIR_VECTOR)
         self.shifting_field(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
                             self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
