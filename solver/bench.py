@@ -89,8 +89,7 @@ def run_bench(dims: int = 3, particles: int = 100_000, steps: int = 20, h_over_d
     sim = make(build_case(bench_case(dims, particles, h_over_dr, shifting)))
     umax = 0.0
     sim.advance(umax)  # first step outside the timing
-    for key in sim.times.seconds:
-        sim.times.seconds[key] = 0.0
+    sim.times.reset()
     t0 = time.perf_counter()
     for _ in range(steps):
         sim.advance(umax)

@@ -8,13 +8,14 @@ from solver.initial import initial_particles
 from solver.scaling import Froude
 
 #: CPU-efficiency [us] measured by `slosh bench --particles 100000 --steps 10 --dims D --h-over-dr X`
-#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, the loops over whole vectors, the packed
-#: wall loop: 3D 12.43, 12.47, 13.19 us, 2D 3.95, 4.19 us, interleaved with those below), at each
-#: dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with the neighbour count, (h/dr)^dims.
-#: (Earlier on 2026-12-18: 14.3 and 5.1 us with the first vectorized fluid_forces, 19.6 and 6.8 us
-#: with scalar loops; 2026-12-17: 31.7 and 13.4 us; Intel Xeon 2026-12-12: 7.5 us 3D at h/dr 1.05,
-#: 5.6 us 2D at 1.5.)
-MEASURED_EFFICIENCY_US = {3: (12.5, 1.5), 2: (4.1, 2.0)}
+#: (2 numba threads on 2 cores, AMD EPYC, 2026-12-18, fourth session, the finer z cells of the
+#: neighbour search: 3D 10.53, 9.57, 13.43 us, 2D 3.33, 3.66, 3.40 us, interleaved; medians), at
+#: each dims' default h/dr: 3D 1.5, 2D 2.0. The cost scales with the neighbour count, (h/dr)^dims.
+#: (Earlier on 2026-12-18: 12.43-13.19 and 3.95-4.19 us with the loops over whole vectors, on a
+#: slower day of the same VM; 14.3 and 5.1 us with the first vectorized fluid_forces, 19.6 and
+#: 6.8 us with scalar loops; 2026-12-17: 31.7 and 13.4 us; Intel Xeon 2026-12-12: 7.5 us 3D at
+#: h/dr 1.05, 5.6 us 2D at 1.5.)
+MEASURED_EFFICIENCY_US = {3: (10.5, 1.5), 2: (3.4, 2.0)}
 
 #: cost of a step with particle shifting over one without, per dims (`slosh bench --shifting
 #: delta-plus` against `--shifting none`, interleaved: 2D 4.94 / 3.95 and 5.19 / 4.19 us, 3D one

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from solver.kernels import kernel_f, kernel_w
-from solver.neighbours import cell_coords
+from solver.neighbours import column_cells, columns
 from solver.riemann import limit, limit_fraction, riemann_given
 
 #: The pair kernels' compilation: fast math without the no-NaN and no-Inf flags (a diverging
@@ -654,26 +654,26 @@ def shepard_pressure(points, pos, vol, rho, p, start, grid_origin, cell, shape, 
     ``start`` are the cell offsets of the (cell-sorted) fluid arrays at the last rebuild.
     """
     r2max = 4.0 * prm.h * prm.h
+    inv = 1.0 / cell
     for k in prange(points.shape[0]):
         px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-        cx, cy, cz = cell_coords(px, py, pz, grid_origin, cell, shape)
+        x0, x1, y0, y1 = columns(px, py, grid_origin, inv, shape, 2.0 * prm.h)
         sw = 0.0
         sp = 0.0
-        for ix in range(max(cx - 1, 0), min(cx + 2, shape[0])):
-            for iy in range(max(cy - 1, 0), min(cy + 2, shape[1])):
-                for iz in range(max(cz - 1, 0), min(cz + 2, shape[2])):
-                    c = (ix * shape[1] + iy) * shape[2] + iz
-                    for j in range(start[c], start[c + 1]):
-                        dx = px - pos[j, 0]
-                        dy = py - pos[j, 1]
-                        dz = pz - pos[j, 2]
-                        r2 = dx * dx + dy * dy + dz * dz
-                        if r2 >= r2max:
-                            continue
-                        wv = kernel_w(prm.kernel, math.sqrt(r2) * (1.0 / prm.h), prm.alpha) * vol[j]
-                        fx, fy, fz = frame_force(frame, pos[j, 0], pos[j, 1], pos[j, 2], 0.0, 0.0, 0.0, False)
-                        sw += wv
-                        sp += wv * max(p[j] + rho[j] * (fx * dx + fy * dy + fz * dz), 0.0)
+        for ix in range(x0, x1):
+            for iy in range(y0, y1):
+                c0, c1 = column_cells(px, py, pz, ix, iy, grid_origin, cell, inv, shape, r2max)
+                for j in range(start[c0], start[c1]):
+                    dx = px - pos[j, 0]
+                    dy = py - pos[j, 1]
+                    dz = pz - pos[j, 2]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if r2 >= r2max:
+                        continue
+                    wv = kernel_w(prm.kernel, math.sqrt(r2) * (1.0 / prm.h), prm.alpha) * vol[j]
+                    fx, fy, fz = frame_force(frame, pos[j, 0], pos[j, 1], pos[j, 2], 0.0, 0.0, 0.0, False)
+                    sw += wv
+                    sp += wv * max(p[j] + rho[j] * (fx * dx + fy * dy + fz * dz), 0.0)
         out[k] = sp / sw if sw >= 0.5 * wet and sw > 0.0 else 0.0
 
 

@@ -70,6 +70,10 @@ class PhaseTimes:
         self.seconds[name] += t1 - t0
         return t1
 
+    def reset(self) -> None:
+        for key in self.seconds:
+            self.seconds[key] = 0.0
+
 
 def make_params(case: Case) -> physics.Params:
     r = case.resolution
