@@ -16,20 +16,23 @@ import shutil
 import sqlite3
 import threading
 import uuid
+from argparse import ArgumentTypeError
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, StrictInt, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gateway.inputs import confine_paths, write_uploads
 from gateway.launcher import LocalLauncher
 from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after
 from gateway.store import Job, JobStore
+from solver.argtypes import size
 from solver.case import CaseError, build_case
+from solver.estimate import check_resources
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case, read_case_data
 from solver.states import JobState
 
@@ -50,6 +53,17 @@ class Settings(BaseSettings):
     slurm_time: str = ""  # --time of each submission, e.g. 2-00:00:00 (a checkpoint comes before it)
     slurm_grace: int = 300  # [s] before the time limit: checkpoint, exit, resubmit
     viewer_url: str = ""  # the Rerun web viewer the jobs page links to (`slosh up` sets it)
+    #: memory a Slurm job may use, e.g. 64GiB (a submission whose estimate exceeds it is refused;
+    #: empty: not checked, Slurm's own limit applies); local runs are checked against this host's
+    job_memory: int | None = None  # [bytes]; the environment may say 64GiB
+
+    @field_validator("job_memory", mode="before")
+    @classmethod
+    def _size(cls, value):
+        try:
+            return size(value) if isinstance(value, str) and value.strip() else (None if value == "" else value)
+        except ArgumentTypeError as err:
+            raise ValueError(str(err)) from None
 
 
 def load_tokens(s: Settings, announce=print) -> dict[str, str]:
@@ -73,7 +87,7 @@ class JobCreate(BaseModel):
     case: Annotated[str, Field(json_schema_extra={"enum": builtin_names()})] | dict = Field(
         ..., description="a built-in case name (GET /v1/cases) or an inline case (the case model, as in a case file)")
     overrides: list[str] = Field(default_factory=list, max_length=64, description="KEY.PATH=VALUE")
-    ranks: int = Field(1, ge=1, le=256)
+    ranks: StrictInt = Field(1, ge=1, le=256, description="MPI ranks (an integer: true or 2.0 is refused)")
     files: dict[str, str] = Field(default_factory=dict, description="files the case names (motion history, RAO table, "
                                   "probe layout): bare name -> base64 content, stored in the job's inputs/")
 
@@ -202,6 +216,13 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
         n = request.headers.get("content-length")
         if n is not None and (not n.isdigit() or int(n) > s.max_body):
             return JSONResponse({"detail": f"request body over {s.max_body} bytes"}, status_code=413)
+        # a NUL byte reaches no handler: as a path it makes the OS call raise (an HTTP 500 before)
+        if "\x00" in request.url.path:
+            return JSONResponse({"detail": "path: a NUL byte is not allowed"}, status_code=422)
+        for key, value in request.query_params.multi_items():
+            if "\x00" in key or "\x00" in value:
+                return JSONResponse({"detail": f"query parameter {key.replace(chr(0), '')!r}: a NUL byte is not allowed"},
+                                    status_code=422)
         return await call_next(request)
 
     page = (Path(__file__).parent / "static" / "jobs.html").read_text()
@@ -252,6 +273,11 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             data = confine_paths(apply_overrides(data, body.overrides), uploads=out / "inputs", shared=s.data / "inputs",
                                  base=base)
             case = build_case(data, base_dir=base)
+            if s.launcher == "local":
+                check_resources(case, out, ranks=body.ranks)
+            elif s.job_memory:
+                check_resources(case, out, ranks=body.ranks, memory=s.job_memory,
+                                limit_name="a Slurm job's memory (SLOSH_GATEWAY_JOB_MEMORY)")
         except (CaseError, ValueError) as err:
             shutil.rmtree(out, ignore_errors=True)
             raise HTTPException(422, str(err)) from None

@@ -19,21 +19,13 @@ import argparse
 import re
 import time
 
-from solver import __version__
+from solver import __version__, argtypes
 from solver.cli import EXIT_BAD_INPUT
 from solver.cli import add_commands as add_solver_commands
 
 EXIT_INCOMPLETE = 1
 # The service modules are imported inside the commands that use them, so that `slosh run`
 # without --stream (and every solver command) starts without loading zenoh or mcap.
-
-
-def _size(text: str) -> int:
-    m = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([KMG]i?B?)?", text.strip(), re.I)
-    if not m:
-        raise argparse.ArgumentTypeError(f"{text!r}: a size like 512MiB or 1GiB")
-    unit = (m[2] or "").upper()[:1]
-    return int(float(m[1]) * {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}[unit])
 
 
 def _add_connect(p: argparse.ArgumentParser) -> None:
@@ -47,7 +39,7 @@ def add_stream_options(sub: argparse._SubParsersAction) -> None:
         g = p.add_argument_group("streaming (Zenoh)")
         g.add_argument("--stream", action="store_true", help="publish probes, snapshots, status over Zenoh")
         g.add_argument("--job", help="job id of the streams (default: the output directory's name)")
-        g.add_argument("--max-points", type=int, default=0,
+        g.add_argument("--max-points", type=argtypes.count0, default=0,
                        help="snapshot decimation: at most this many points per streamed snapshot (0: all)")
         _add_connect(g)
         p.set_defaults(make_sinks=make_stream_sinks)
@@ -81,9 +73,9 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p = svc.add_parser("recorder", help="record every job's streams (or one) to MCAP")
     p.add_argument("--out", type=Path, help="recordings root (default $SLOSH_HOME/recordings)")
     p.add_argument("--job", help="record this job only")
-    p.add_argument("--segment-size", type=_size, default=1 << 30, help="rotate segments at this size (default 1GiB)")
-    p.add_argument("--segment-time", type=float, default=3600.0, help="rotate segments after this many seconds")
-    p.add_argument("--gap-timeout", type=float, default=5.0, help="seconds left to recovery before a gap is lost")
+    p.add_argument("--segment-size", type=argtypes.size, default=1 << 30, help="rotate segments at this size (default 1GiB)")
+    p.add_argument("--segment-time", type=argtypes.positive, default=3600.0, help="rotate segments after this many seconds")
+    p.add_argument("--gap-timeout", type=argtypes.positive, default=5.0, help="seconds left to recovery before a gap is lost")
     _add_connect(p)
     p.set_defaults(func=cmd_recorder)
 
@@ -105,7 +97,7 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     _add_pot_options(p)
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.add_argument("--probe", action="append", help="only these probes in the printed table (repeatable)")
-    p.add_argument("--bootstrap", type=int, default=200, help="resamples for the GPD confidence intervals (0: none)")
+    p.add_argument("--bootstrap", type=argtypes.count0, default=200, help="resamples for the GPD confidence intervals (0: none)")
     p.set_defaults(func=cmd_pot)
 
     p = sub.add_parser("report", help="figures like the paper's and a Markdown summary")
@@ -126,14 +118,14 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--job", help="show this job only")
     g.add_argument("--all", action="store_true", help="every job (the default)")
     p.add_argument("--bind", default="127.0.0.1", help="the Rerun server's address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=9876, help="the Rerun gRPC port (default 9876)")
+    p.add_argument("--port", type=argtypes.port, default=9876, help="the Rerun gRPC port (default 9876)")
     p.add_argument("--memory-limit", default="1GiB", help="the Rerun server's memory limit (default 1GiB)")
     p.add_argument("--web", action="store_true", help="serve the web viewer too")
-    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--web-port", type=argtypes.port, default=9090)
     p.add_argument("--rrd", type=Path, metavar="DIR", help="also write DIR/<job>.rrd")
     p.add_argument("--no-server", action="store_true", help="no Rerun server: only the --rrd files")
-    p.add_argument("--max-points", type=int, default=200_000, help="particles drawn per snapshot (default 200000)")
-    p.add_argument("--pressure-max", type=float, default=10.0, help="top of the colour scale [bar, ship] (default 10)")
+    p.add_argument("--max-points", type=argtypes.count, default=200_000, help="particles drawn per snapshot (default 200000)")
+    p.add_argument("--pressure-max", type=argtypes.positive, default=10.0, help="top of the colour scale [bar, ship] (default 10)")
     p.add_argument("--save-blueprint", type=Path, metavar="FILE.rbl", help="write the blueprint and exit")
     _add_connect(p)
     p.set_defaults(func=cmd_viewer)
@@ -141,13 +133,13 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p = mc.add_parser("to-rrd", help="a recording as a Rerun .rrd (probes, particles, impacts)")
     p.add_argument("files", nargs="+", type=Path)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--max-points", type=int, default=0, help="particles per snapshot (0: all)")
+    p.add_argument("--max-points", type=argtypes.count0, default=0, help="particles per snapshot (0: all)")
     p.set_defaults(func=cmd_to_rrd)
 
     p = sub.add_parser("gateway", help="the REST gateway and the jobs page (FastAPI on 127.0.0.1:8080)")
     p.add_argument("--data", type=Path, help="jobs, tokens and run directories (default $SLOSH_HOME/gateway)")
     p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=argtypes.port, default=8080)
     p.add_argument("--connect", help="Zenoh router for the jobs' streams (default: none, no streaming)")
     p.add_argument("--viewer-url", help="the Rerun web viewer the jobs page links each job to")
     p.add_argument("--launcher", choices=("local", "slurm"),
@@ -164,7 +156,7 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("submit", help="submit a case to the stack's gateway")
     p.add_argument("case", help="a built-in case, or a case file (sent inline with the files it names)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-    p.add_argument("--ranks", type=int, default=1)
+    p.add_argument("--ranks", type=argtypes.count, default=1)
     p.add_argument("--wait", action="store_true", help="follow its progress until it ends")
     p.add_argument("--data", type=Path)
     p.set_defaults(func=cmd_submit)
@@ -184,7 +176,7 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="republish a recording onto Zenoh")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--speed", type=float, default=1.0, help="time scale of the replay (default 1 = as recorded)")
+    g.add_argument("--speed", type=argtypes.positive, default=1.0, help="time scale of the replay (default 1 = as recorded)")
     g.add_argument("--fast", action="store_true", help="as fast as possible")
     p.add_argument("--job", help="publish as this job id (default: the recorded one)")
     _add_connect(p)
@@ -197,8 +189,8 @@ def _add_pot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scale", choices=("ship", "model"), default="ship", help="the scale of --threshold")
     p.add_argument("--static", action="append", default=[], metavar="GROUP=MODE",
                    help="static part subtracted per probe group: hydrostatic (default), lowpass, none; e.g. LC=lowpass, *=none")
-    p.add_argument("--min-separation", type=float, default=1.0, help="declustering window [s, ship scale] (default 1)")
-    p.add_argument("--warmup", type=float, help="[s, simulated] default: the record's")
+    p.add_argument("--min-separation", type=argtypes.non_negative, default=1.0, help="declustering window [s, ship scale] (default 1)")
+    p.add_argument("--warmup", type=argtypes.non_negative, help="[s, simulated] default: the record's")
     p.add_argument("--out", type=Path, help="where impacts.csv, stats.json (and the report) go")
 
 

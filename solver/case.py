@@ -13,10 +13,11 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal, Union, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
 from solver.geometry import TankGeometry, make_tank
 from solver.layout import LayoutError, layout_probes
@@ -29,8 +30,34 @@ class CaseError(ValueError):
     """A case that cannot be run; the message names the field path."""
 
 
+def _numeric(annotation) -> bool:
+    """Whether a field's type takes numbers (int, float, or a list, tuple or union of them)."""
+    if annotation in (int, float):
+        return True
+    return any(_numeric(a) for a in get_args(annotation))
+
+
+def _has_bool(value) -> bool:
+    return isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(_has_bool(v) for v in value))
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    """Every case table: unknown keys refused; no infinite or NaN number anywhere (``1e309`` in
+    TOML or JSON is infinite too), and no true/false where a number is expected (pydantic would
+    take true as 1)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers_are_not_booleans(cls, data):
+        if isinstance(data, dict):
+            for name, value in data.items():
+                field = cls.model_fields.get(name)
+                if field is not None and _has_bool(value) and _numeric(field.annotation):
+                    raise PydanticCustomError("bool_for_number", "a number is expected, not {value}",
+                                              {"field": name, "value": json.dumps(value)})
+        return data
 
 
 class Fluid(_Model):
@@ -311,7 +338,8 @@ def format_validation_error(err: ValidationError) -> str:
     """One line per problem, each starting with the dotted field path."""
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("box", "polygon", "fill", "column", "none", "harmonic", "file", "seastate")))
+        path = [*e["loc"], e["ctx"]["field"]] if e["type"] == "bool_for_number" else e["loc"]
+        loc = ".".join(str(p) for p in path if not (isinstance(p, str) and p in ("box", "polygon", "fill", "column", "none", "harmonic", "file", "seastate")))
         msg = e["msg"].removeprefix("Value error, ")
         lines.append(f"{loc}: {msg}" if loc else msg)
     return "\n".join(lines)

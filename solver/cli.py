@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numba
 
-from solver import compressibility, signals
+from solver import argtypes, compressibility, signals
 from solver.bench import run_bench
 from solver.case import Case, CaseError, Resolution
 from solver.checkpoint import CheckpointError
-from solver.estimate import estimate, format_estimate
+from solver.estimate import check_resources, estimate, format_estimate
 from solver.library import builtin_description, builtin_names, case_to_toml, load_case
-from solver.motion import MotionError
+from solver.motion import MotionError, motion_from_case
 from solver.motion_cli import add_command as add_motion_command
 from solver.names import SHIFTING
 from solver.run import Control, resume_run, run_case
@@ -39,10 +39,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="override a case field, e.g. --set time.t_end=2.5 (repeatable)")
     p.add_argument("--out", type=Path, help="output directory (default: the case's output.dir)")
-    p.add_argument("--threads", type=int, help="numba threads (default: all cores)")
+    p.add_argument("--threads", type=argtypes.count, help="numba threads (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="print particles, dt, steps, CPU cost and disk; run nothing")
-    p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec (default 1)")
+    p.add_argument("--ranks", type=argtypes.count, default=1, help="MPI ranks, started with mpiexec (default 1)")
     p.set_defaults(func=cmd_run)
     cmd_run.holds_signals = True  # see solver/signals.py
 
@@ -50,9 +50,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dir", type=Path, help="the run's output directory")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="only time.t_end and output.* may change, e.g. --set time.t_end=3.0")
-    p.add_argument("--threads", type=int)
+    p.add_argument("--threads", type=argtypes.count)
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--ranks", type=int, default=1, help="MPI ranks (may differ from the run's)")
+    p.add_argument("--ranks", type=argtypes.count, default=1, help="MPI ranks (may differ from the run's)")
     p.set_defaults(func=cmd_resume)
     cmd_resume.holds_signals = True
 
@@ -69,12 +69,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.set_defaults(func=cmd_case_schema)
 
     p = sub.add_parser("bench", help="benchmark the full scheme (CPU-efficiency, ns per pair)")
-    p.add_argument("--dims", type=int, choices=(2, 3), default=3)
-    p.add_argument("--particles", type=int, default=100_000)
-    p.add_argument("--steps", type=int, default=20)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--h-over-dr", type=float, help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
-    p.add_argument("--ranks", type=int, default=1, help="MPI ranks, started with mpiexec")
+    p.add_argument("--dims", type=argtypes.count, choices=(2, 3), default=3)
+    p.add_argument("--particles", type=argtypes.number(100, 100_000_000, integer=True), default=100_000)
+    p.add_argument("--steps", type=argtypes.count, default=20)
+    p.add_argument("--threads", type=argtypes.count)
+    p.add_argument("--h-over-dr", type=argtypes.number(1.0, 3.0), help="default: 1.05 in 3D (the paper's), 1.5 in 2D")
+    p.add_argument("--ranks", type=argtypes.count, default=1, help="MPI ranks, started with mpiexec")
     p.add_argument("--shifting", choices=sorted(SHIFTING), default="none", help="particle shifting (default: none)")
     p.set_defaults(func=cmd_bench)
 
@@ -86,7 +86,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--case", dest="cases", action="append", help="only this validation case (repeatable)")
     p.add_argument("--scheme", action="append", default=[], metavar="FIELD=VALUE",
                    help="a resolution field for every case, e.g. --scheme wall=riemann-muscl --scheme h_over_dr=2.0")
-    p.add_argument("--threads", type=int, help="numba threads (default: all cores)")
+    p.add_argument("--threads", type=argtypes.count, help="numba threads (default: all cores)")
     p.set_defaults(func=cmd_validate)
 
     add_motion_command(sub)
@@ -171,6 +171,12 @@ def _strip_ranks(argv: list[str]) -> list[str]:
 
 def cmd_run(args) -> int:
     if args.ranks > 1 and not args.dry_run:
+        try:  # refused here, before mpiexec starts the ranks
+            case = load_case(args.case, args.overrides)
+            check_resources(case, args.out or Path(case.output.dir), ranks=args.ranks)
+        except (CaseError, MotionError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         return relaunch_under_mpiexec(args.ranks, args.threads)
     _threads(args.threads)
     try:
@@ -178,12 +184,15 @@ def cmd_run(args) -> int:
         if (msg := compressibility.warning(case)) is not None:
             print(msg, file=sys.stderr)
         if args.dry_run:
-            print(format_estimate(estimate(case)))
+            motion_from_case(case)  # the motion's files are read (and refused) as the run would
+            print(format_estimate(estimate(case, args.out)))
             return 0
         out = args.out or Path(case.output.dir)
         control = Control()
         control.install_signals()
         comm = mpi_comm()
+        if comm is None:  # (a rank of several: its launcher checked the whole run)
+            check_resources(case, out)
         signals.ranks_listen(comm)
         sinks = extra_sinks(args, control, out, comm)
         summary = run_case(case, out, progress=not args.quiet, control=control, comm=comm, extra_sinks=sinks)

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
-from solver.case import Case
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from solver.case import Case, CaseError, ColumnWater
 from solver.compressibility import limits
+from solver.geometry import polygon_area
 from solver.initial import initial_particles
 from solver.scaling import Froude
 
@@ -32,8 +40,95 @@ PAPER_TABLE2 = {
 
 SNAPSHOT_BYTES_PER_PARTICLE = 8 + 24 + 24 + 8 + 8  # gid, pos, vel, pressure, vol
 
+#: peak memory of a run per fluid particle, a + b x (neighbours within 2h of a particle in full
+#: support, (4/3) pi (2h/dr)^3 in 3D, pi (2h/dr)^2 in 2D) [bytes]: through `slosh bench
+#: --particles 500000 --steps 2`'s memory figure, 0.963 KB at 3D h/dr 1.05 (38.8 neighbours) and
+#: 1.855 KB at h/dr 1.5 (113.1; 2026-12-18), the bench's boundary particles included
+MEMORY_PER_PARTICLE = (497.0, 12.0)
+#: per boundary particle beyond the bench's share, and per process (interpreter, numpy, numba
+#: and its compiled kernels) [bytes]
+MEMORY_PER_WALL_PARTICLE = 100.0
+MEMORY_PER_PROCESS = 512 << 20
 
-def estimate(case: Case) -> dict:
+
+def _clipped_area(poly: np.ndarray, zmax: float) -> float:
+    """Area of the convex (y, z) polygon below z = zmax."""
+    out = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        if a[1] <= zmax:
+            out.append(a)
+        if (a[1] - zmax) * (b[1] - zmax) < 0:
+            out.append(a + (b - a) * (zmax - a[1]) / (b[1] - a[1]))
+    return polygon_area(np.array(out)) if len(out) >= 3 else 0.0
+
+
+def size_estimate(case: Case, ranks: int = 1) -> dict:
+    """Particles, memory and disk of a run from the geometry alone (nothing allocated: this is
+    what a case is refused on before it could exhaust the machine)."""
+    tank, dr, d, w = case.tank_geometry(), case.dr, case.dims, case.water
+    depth = tank.length if d == 3 else 1.0
+    if isinstance(w, ColumnWater):
+        x = (0.0, tank.length) if w.x is None else w.x
+        volume = (w.y[1] - w.y[0]) * (w.z[1] - w.z[0]) * ((x[1] - x[0]) if d == 3 else 1.0)
+    else:
+        volume = _clipped_area(tank.polygon, tank.zmin + w.H) * depth
+    fluid = volume / dr**d
+    layers = math.ceil((2.0 * case.h + 0.5 * dr) / dr)
+    wall = tank.wall_area() * layers / dr ** (d - 1)
+    support = 2.0 * case.resolution.h_over_dr
+    neighbours = 4.0 / 3.0 * math.pi * support**3 if d == 3 else math.pi * support**2
+    a, b = MEMORY_PER_PARTICLE
+    memory = ranks * MEMORY_PER_PROCESS + fluid * (a + b * neighbours) + wall * MEMORY_PER_WALL_PARTICLE
+    samples = case.n_steps // case.output.probe_every + 1
+    snaps = (int(case.time.t_end / case.output.snapshot_every) if case.output.snapshot_every > 0 else 0) + 2
+    disk = samples * (16 + 8 * len(case.probes) + 48) + snaps * fluid * SNAPSHOT_BYTES_PER_PARTICLE
+    return {"particles": fluid, "wall_particles": wall, "memory_bytes": memory, "disk_bytes": disk}
+
+
+def available_memory() -> int:
+    """This host's available memory [bytes] (MemAvailable; the physical memory where there is no /proc)."""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def free_disk(path: Path) -> int:
+    """Free bytes on the file system that will hold ``path`` (its nearest existing parent)."""
+    path = Path(path).absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def check_resources(case: Case, out: Path, *, ranks: int = 1, memory: int | None = None,
+                    limit_name: str = "") -> dict:
+    """Refuse (CaseError naming the field) a run whose memory or output would not fit: ``memory``
+    the bytes it may use, named ``limit_name`` (default: this host's available memory), the
+    outputs on the file system of ``out``. Returns the estimate."""
+    e = size_estimate(case, ranks)
+    r = case.resolution
+    field = "resolution.dr" if r.dr is not None else "resolution.H_over_dr"
+    value = r.dr if r.dr is not None else r.H_over_dr
+    what = f"{field} = {value:g}: about {e['particles']:.3g} particles (and {e['wall_particles']:.3g} boundary particles)"
+    limit = available_memory() if memory is None else memory
+    if e["memory_bytes"] > limit:
+        has = f"this host has {_bytes(limit)} available" if memory is None else f"{limit_name} is {_bytes(limit)}"
+        raise CaseError(f"{what} need about {_bytes(e['memory_bytes'])} of memory; {has}")
+    free = free_disk(out)
+    if e["disk_bytes"] > free:
+        raise CaseError(f"output.snapshot_every = {case.output.snapshot_every:g} s (and output.probe_every = "
+                        f"{case.output.probe_every}): the probes and snapshots of about {e['particles']:.3g} particles "
+                        f"take about {_bytes(e['disk_bytes'])}; {Path(out).absolute()} has {_bytes(free)} free")
+    return e
+
+
+def estimate(case: Case, out: Path | None = None) -> dict:
+    """The dry run's figures; refused first (``check_resources``) when the run would not fit."""
+    check_resources(case, Path(case.output.dir) if out is None else out)
     n = len(initial_particles(case, case.tank_geometry()))
     eff0, hod0 = MEASURED_EFFICIENCY_US[case.dims]
     eff = eff0 * (case.resolution.h_over_dr / hod0) ** case.dims

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.scaling import Froude
+from solver.textfile import read_text
 
 COLUMNS = ("name", "x", "y", "z", "nx", "ny", "nz")
 OPTIONAL = ("size",)
@@ -29,7 +30,7 @@ def read_layout(path: Path) -> tuple[dict, list[dict]]:
     if not path.is_file():
         raise LayoutError(f"probe_layout.path: no such file {path}")
     meta, lines = {}, []
-    for line in path.read_text(encoding="utf-8").splitlines():
+    for line in read_text(path, "probe_layout.path", LayoutError).splitlines():
         if line.startswith("#"):
             if "=" in line:
                 k, v = line[1:].split("=", 1)

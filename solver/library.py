@@ -8,6 +8,7 @@ from pathlib import Path
 import tomli_w
 
 from solver.case import Case, CaseError, build_case
+from solver.textfile import read_text
 
 CASES_DIR = Path(__file__).parent / "cases"
 
@@ -69,7 +70,7 @@ def read_case_data(name_or_path: str, _seen: tuple = ()) -> tuple[dict, Path | N
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise CaseError(f"{name_or_path}: no such case file")
-        src, base = p.read_text(encoding="utf-8"), p.parent
+        src, base = read_text(p, name_or_path, CaseError), p.parent
     elif (CASES_DIR / f"{name_or_path}.toml").is_file():
         src, base = (CASES_DIR / f"{name_or_path}.toml").read_text(encoding="utf-8"), CASES_DIR
     else:

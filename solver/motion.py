@@ -18,6 +18,7 @@ from scipy.interpolate import CubicSpline
 from solver.case import DOFS, Case, FileMotion, HarmonicMotion, SeaStateMotion
 from solver.seastate import synthesize
 from solver.scaling import Froude
+from solver.textfile import read_text
 
 ROTATIONS = (3, 4, 5)
 
@@ -89,7 +90,10 @@ def seastate_history(m: SeaStateMotion, t_end: float) -> tuple[np.ndarray, np.nd
                           f"({m.time_offset + t_end:g} s)")
     raos = {dof: (r.gain, r.period, r.damping, r.phase) for dof, r in m.rao.items()}
     table = Path(m.rao_table) if m.rao_table else None
-    t, _, q = synthesize(m.hs, m.tz, m.heading, m.seed, m.record, m.sample_dt, raos, table)
+    try:
+        t, _, q = synthesize(m.hs, m.tz, m.heading, m.seed, m.record, m.sample_dt, raos, table)
+    except ValueError as err:  # the RAO table's, naming motion.rao_table
+        raise MotionError(str(err)) from None
     q = q * amplification(m)
     q[:, 3:] = np.radians(q[:, 3:])
     return t, q
@@ -108,13 +112,12 @@ def _spline_motion(case: Case, t: np.ndarray, q: np.ndarray) -> Motion:
 
 def _read_csv_header(path: Path) -> dict:
     meta = {}
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            if not line.startswith("#"):
-                break
-            if "=" in line:
-                k, v = line[1:].split("=", 1)
-                meta[k.strip().lower()] = v.strip().lower()
+    for line in read_text(path, "motion.path", MotionError).splitlines():
+        if not line.startswith("#"):
+            break
+        if "=" in line:
+            k, v = line[1:].split("=", 1)
+            meta[k.strip().lower()] = v.strip().lower()
     return meta
 
 
@@ -165,8 +168,7 @@ def read_motion_file(path: Path, *, case: Case, declared: str | None = None) -> 
 
 def _read_csv(path: Path) -> tuple[dict, dict]:
     meta = _read_csv_header(path)
-    with open(path, encoding="utf-8") as f:
-        lines = [ln for ln in f if ln.strip() and not ln.startswith("#")]
+    lines = [ln for ln in read_text(path, "motion.path", MotionError).splitlines() if ln.strip() and not ln.startswith("#")]
     if not lines:
         raise MotionError(f"motion.path: {path.name} has no header line")
     header = [h.strip().lower() for h in lines[0].split(",")]

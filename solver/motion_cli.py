@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from solver import argtypes
 from solver.case import CaseError, SeaStateMotion
 from solver.library import load_case
 from solver.motion import MotionError, amplification
@@ -21,7 +22,7 @@ def add_command(sub) -> None:
     p.add_argument("case")
     p.add_argument("--out", type=Path, required=True, help="CSV in the motion-file format (simulated scale)")
     p.add_argument("--plot", type=Path, help="PNG like the paper's Fig. 2 (default: OUT with .png)")
-    p.add_argument("--violent", type=float, metavar="SECONDS",
+    p.add_argument("--violent", type=argtypes.positive, metavar="SECONDS",
                    help="also print the start of the most violent window of this length (simulated scale)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.set_defaults(func=cmd_motion)

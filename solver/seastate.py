@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.textfile import read_text
+
 #: heading factors: how strongly each DOF responds at heading beta (90 deg = beam seas)
 _HEADING = {
     "surge": lambda b: abs(math.cos(b)),
@@ -48,12 +50,25 @@ def second_order_rao(omega: np.ndarray, gain: float, period: float, damping: flo
 
 def table_rao(path: Path, omega: np.ndarray) -> dict[str, np.ndarray]:
     """RAOs from a CSV ``omega,<dof>_amp,<dof>_phase,...`` [rad/s, m/m or deg/m, deg]."""
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    lines = [ln for ln in read_text(path, "motion.rao_table").splitlines() if ln.strip() and not ln.startswith("#")]
+    if len(lines) < 3:
+        raise ValueError(f"motion.rao_table: {path.name} needs a header line and at least two rows")
     header = [h.strip() for h in lines[0].split(",")]
-    data = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+    rows = []
+    for n, ln in enumerate(lines[1:], start=2):
+        parts = ln.split(",")
+        try:
+            row = [float(x) for x in parts]
+        except ValueError:
+            raise ValueError(f"motion.rao_table: line {n} of {path.name} is not numeric") from None
+        if len(row) != len(header) or not all(math.isfinite(x) for x in row):
+            raise ValueError(f"motion.rao_table: line {n} of {path.name} has {len(row)} fields (the header "
+                             f"{len(header)}) or a non-finite value")
+        rows.append(row)
+    data = np.array(rows)
     col = {h: data[:, k] for k, h in enumerate(header)}
     if "omega" not in col:
-        raise ValueError(f"{path.name}: the RAO table needs an omega column")
+        raise ValueError(f"motion.rao_table: {path.name} needs an omega column")
     out = {}
     for dof in DOFS:
         amp = np.interp(omega, col["omega"], col.get(f"{dof}_amp", np.zeros(len(data))), left=0.0, right=0.0)

@@ -97,10 +97,53 @@ def test_auth_and_bad_input(gateway):
     assert code == 422 and "tank" in json.dumps(body)
     assert call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "ranks": 0})[0] == 422
     assert call(base, "POST", "/v1/jobs", {"case": "sloshing-2d", "bogus": 1})[0] == 422
+    # non-finite numbers and booleans for numbers (the class of the case model; json.dumps writes
+    # Infinity and NaN, and a raw 1e309 overflows to infinity in the server's JSON parser)
+    for body, field in (({"case": "sloshing-2d", "ranks": True}, "ranks"),
+                        ({"case": "sloshing-2d", "ranks": 2.0}, "ranks"),
+                        ({"case": {"time": {"t_end": float("inf")}}}, "time.t_end"),
+                        ({"case": {"fluid": {"c0": float("nan")}}}, "fluid.c0"),
+                        ({"case": {"water": {"H": True}}}, "water.H"),
+                        ({"case": "sloshing-2d", "overrides": ["time.t_end=1e309"]}, "time.t_end")):
+        code, out, _ = call(base, "POST", "/v1/jobs", body)
+        assert code == 422 and field in json.dumps(out), (body, code, out)
+    # a NUL byte in a path or a query parameter, on every route, with each role
+    for path in ("/v1/jobs/x/artifacts/run.json%00.png", "/v1/jobs/a%00b", "/v1/cases/sloshing-2d%00",
+                 "/v1/jobs?state=queued%00", "/v1/jobs?limit=1&x%00=1", "/%00", "/healthz%00"):
+        for token in (VIEW, OP):
+            code, out, _ = call(base, "GET", path, token=token)
+            assert code == 422 and "NUL" in out["detail"], (path, code, out)
+    # beyond this host's memory (the local launcher): refused with the estimate, nothing queued
+    code, out, _ = call(base, "POST", "/v1/jobs", {"case": "lng-iw", "overrides": ["resolution.H_over_dr=1e6"]})
+    assert code == 422 and "resolution.H_over_dr" in out["detail"] and "of memory" in out["detail"], out
+    raw = urllib.request.Request(base + "/v1/jobs", method="POST", data=b'{"case": {"time": {"t_end": 1e309}}}',
+                                 headers={"Content-Type": "application/json", "Authorization": f"Bearer {OP}"})
+    try:
+        urllib.request.urlopen(raw, timeout=30)
+        raise AssertionError("1e309 accepted")
+    except urllib.error.HTTPError as e:
+        assert e.code == 422 and "time.t_end" in e.read().decode()
     code, body, _ = call(base, "POST", "/v1/jobs", {"case": {"motion": {"kind": "file", "path": "/etc/passwd"}}})
     assert code == 422 and "motion.path" in json.dumps(body)
     assert call(base, "GET", "/v1/cases", token=VIEW)[0] == 200
     assert call(base, "GET", "/v1/cases/sloshing-2d", token=VIEW)[1]["name"] == "sloshing-2d"
+
+
+def test_slurm_submissions_beyond_the_job_memory_are_refused(tmp_path):
+    """With the Slurm launcher the limit is the configured per-job memory, not this host's: a
+    case that fits here but not in SLOSH_GATEWAY_JOB_MEMORY is refused with the estimate (nothing
+    reaches sbatch)."""
+    port = free_port()
+    p = start_gateway(tmp_path, port, env={**os.environ, "SLOSH_GATEWAY_LAUNCHER": "slurm",
+                                           "SLOSH_GATEWAY_JOB_MEMORY": "1GiB"})
+    try:
+        base = f"http://127.0.0.1:{port}"
+        code, out, _ = call(base, "POST", "/v1/jobs", {"case": "lng-iw", "overrides": ["resolution.H_over_dr=120"]})
+        assert code == 422 and "resolution.H_over_dr" in out["detail"] and "SLOSH_GATEWAY_JOB_MEMORY" in out["detail"]
+        assert call(base, "GET", "/v1/jobs", token=VIEW)[1]["total"] == 0
+    finally:
+        p.terminate()
+        p.wait(30)
 
 
 def test_submit_pause_resume_complete_identical(gateway, tmp_path):
