@@ -123,6 +123,11 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
     argv = _strip_ranks(sys.argv[1:])
     env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
+    if "SLURM_JOB_ID" not in env:
+        # ranks on this host only: their UCX listeners on loopback (by default on the external
+        # address); inside a Slurm allocation they span nodes and the cluster's set-up decides.
+        # Hydra's own PMI port (mpiexec) still listens on every address: it has no option to bind.
+        env.setdefault("UCX_NET_DEVICES", "lo")
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
     with tempfile.TemporaryDirectory(prefix="slosh-ranks-") as tmp:
         ready = env[signals.READY_ENV] = str(Path(tmp) / "ready")

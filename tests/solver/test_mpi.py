@@ -123,3 +123,66 @@ def test_pause_two_ranks_through_mpiexec_then_resume(tmp_path):
     assert r.returncode == 0, r.stderr
     for a, b in zip(history(out), history(ref)):
         assert np.array_equal(a, b)
+
+
+def _sockets(pid: int) -> set[str]:
+    """Socket inodes open in process ``pid``."""
+    out = set()
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            if target.startswith("socket:["):
+                out.add(target[8:-1])
+    except OSError:
+        pass
+    return out
+
+
+def _listening() -> dict[str, str]:
+    """inode -> local address of every listening TCP socket of this host (/proc/net/tcp, tcp6)."""
+    out = {}
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in open(table).readlines()[1:]:
+            f = line.split()
+            if f[3] == "0A":  # LISTEN
+                raw = bytes.fromhex(f[1].split(":")[0])
+                out[f[9]] = ".".join(str(b) for b in raw[::-1]) if len(raw) == 4 else raw.hex()
+    return out
+
+
+def test_local_ranks_listen_on_loopback_only(tmp_path):
+    """The ranks of a local `slosh run --ranks 2` (this host only) listen on 127.0.0.1: before,
+    their UCX listeners were on the machine's external address. Hydra's own PMI port (mpiexec's
+    socket, which the ranks inherit) is the known exception: hydra has no option to bind it."""
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    env = {k: v for k, v in os.environ.items() if k not in ("SLURM_JOB_ID", "UCX_NET_DEVICES")}
+    out = tmp_path / "o"
+    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
+                             "--set", "time.t_end=0.3"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not (out / "probes.h5").exists():
+            assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
+            time.sleep(0.1)
+        ranks, mpiexec = set(), set()
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+            except OSError:
+                continue
+            if str(out).encode() not in cmd:
+                continue
+            if cmd[0].endswith(b"mpiexec"):
+                mpiexec |= _sockets(int(pid))
+            elif b"services.cli" in cmd:
+                ranks.add(int(pid))
+        assert len(ranks) == 2 and mpiexec, (ranks, mpiexec)
+        listening = _listening()
+        mine = {i: listening[i] for pid in ranks for i in _sockets(pid) if i in listening}
+        loopback = {i for i, a in mine.items() if a in ("127.0.0.1", "0" * 31 + "1")}
+        assert loopback, f"no loopback listener in the ranks: the check saw nothing ({mine})"
+        beyond = {a for i, a in mine.items() if i not in loopback and i not in mpiexec}
+        assert not beyond, f"the ranks listen on {beyond}"
+    finally:
+        proc.communicate(timeout=300)
+    assert proc.returncode == 0
