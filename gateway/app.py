@@ -34,6 +34,7 @@ from solver.argtypes import size
 from solver.case import CaseError, build_case
 from solver.estimate import check_resources
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case, read_case_data
+from solver.private import private_dir
 from solver.states import JobState
 
 
@@ -170,7 +171,7 @@ JOB_LINKS = {op: {"operationId": op, "parameters": {"job_id": "$response.body#/j
 # ---- the app -----------------------------------------------------------------------------
 def create_app(settings: Settings | None = None, launcher_factory=None) -> FastAPI:
     s = settings or Settings()
-    store = JobStore(s.data / "jobs.sqlite")
+    store = JobStore(private_dir(s.data) / "jobs.sqlite")
     if launcher_factory is None:
         if s.launcher == "slurm":
             from gateway.slurm import SlurmLauncher as launcher_factory

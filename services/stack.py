@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from services.zsession import ServiceError
+from solver.private import private_dir
 
 SLOSH = str(Path(sys.executable).parent / "slosh")
 ROUTER, GATEWAY, GRPC, WEB = 7447, 8080, 9876, 9090
@@ -55,7 +56,7 @@ def web_viewer_url(cfg: StackConfig) -> str:
 
 def supervise(cfg: StackConfig) -> int:
     """The supervisor (``slosh up --foreground``): start, restart what dies, stop on SIGTERM."""
-    cfg.data.mkdir(parents=True, exist_ok=True)
+    private_dir(cfg.data)
     env = {**os.environ, "SLOSH_HOME": str(cfg.data), "RERUN_ANALYTICS": "0"}
     stopping = []
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -92,7 +93,7 @@ def up(cfg: StackConfig) -> int:
     if state.exists() and _alive(json.loads(state.read_text())["pid"]):
         print(f"the stack is already up ({state}); `slosh down --data {cfg.data}` stops it")
         return 0
-    cfg.data.mkdir(parents=True, exist_ok=True)
+    private_dir(cfg.data)
     p = subprocess.Popen([SLOSH, "up", "--foreground", "--data", str(cfg.data)], start_new_session=True,
                          stdout=open(cfg.data / "stack.log", "a"), stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{cfg.gateway_port}"

@@ -129,6 +129,21 @@ def test_auth_and_bad_input(gateway):
     assert call(base, "GET", "/v1/cases/sloshing-2d", token=VIEW)[1]["name"] == "sloshing-2d"
 
 
+def test_the_data_directory_is_owner_only(tmp_path):
+    """jobs.sqlite, the tokens and the run directories sit in a directory other local users
+    cannot enter, whatever its mode was (here 0755, as a umask of 022 makes it)."""
+    data = tmp_path / "data"
+    data.mkdir(mode=0o755)
+    os.chmod(data, 0o755)
+    p = start_gateway(data, free_port())
+    try:
+        assert os.stat(data).st_mode & 0o777 == 0o700, oct(os.stat(data).st_mode)
+        assert (data / "jobs.sqlite").exists()
+    finally:
+        p.terminate()
+        p.wait(30)
+
+
 def test_slurm_submissions_beyond_the_job_memory_are_refused(tmp_path):
     """With the Slurm launcher the limit is the configured per-job memory, not this host's: a
     case that fits here but not in SLOSH_GATEWAY_JOB_MEMORY is refused with the estimate (nothing
