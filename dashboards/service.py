@@ -35,9 +35,9 @@ import zenoh.ext as zx
 
 from dashboards.blueprint import APP_ID
 from dashboards.bridge import Bridge, BridgeOptions
-from services import wire
-from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, ServiceError, open_session, stop_on_signals
+from services import signing, wire
+from services.wire.envelope import EnvelopeError
+from services.zsession import Credentials, ServiceError, ask_all, open_session, stop_on_signals
 
 STREAMS = ("meta", "probes", "motion", "status", "particles", "particles_info", "impacts", "stats")
 
@@ -103,6 +103,7 @@ class Viewer:
         self.lag: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=2000))
         self.skipped = 0
         self.session = None
+        self.gate = signing.Gate(lambda job, msg: print(f"viewer: {job}: {msg}", file=sys.stderr, flush=True))
 
     def url(self) -> str:
         return f"rerun+http://{self.cfg.bind}:{self.cfg.port}/proxy"
@@ -120,7 +121,7 @@ class Viewer:
             rec.set_sinks(*sinks)
             rec.send_recording_name(job)
             b = self.bridges[job] = Bridge(rec, self.cfg.opts)
-            self.session.get(wire.key(job, "meta"), lambda r: r.ok is not None and self._on_sample(r.ok))
+            ask_all(self.session, wire.key(job, "meta"), self._on_sample)
         return b
 
     def _on_sample(self, sample) -> None:
@@ -148,10 +149,10 @@ class Viewer:
     def handle(self, key: str, att: bytes | None, payload: bytes) -> None:
         try:
             pk = wire.parse(key)
-            env = Envelope.unpack(att)
+            env = self.gate.admit(key, pk, att, payload)
         except (wire.UnknownKey, EnvelopeError):
             return
-        if pk.stream not in STREAMS or (self.cfg.job and pk.job != self.cfg.job):
+        if env is None or pk.stream not in STREAMS or (self.cfg.job and pk.job != self.cfg.job):
             return
         try:
             self._bridge(pk.job).handle(pk.stream, payload, env.seq)
@@ -177,6 +178,8 @@ class Viewer:
                     print(f"slosh viewer: open `rerun {self.url()}`"
                           + (f" or http://{cfg.bind}:{cfg.web_port}/?url={self.url()}" if cfg.web else ""),
                           file=sys.stderr, flush=True)
+                if self.gate.verifier is None:
+                    print(f"viewer warning: {signing.unverified_note()}", file=sys.stderr)
                 print(f"slosh viewer: {keys[0]}" + (f" -> {cfg.rrd_dir}" if cfg.rrd_dir else ""), file=sys.stderr,
                       flush=True)
                 if ready is not None:

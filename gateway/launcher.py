@@ -54,9 +54,21 @@ class LocalLauncher:
             cmd += ["--stream", "--job", job.id, "--connect", self.connect]
         return cmd
 
+    def provision(self, job: Job) -> None:
+        """A streaming job's signing key in its run directory (``services.signing``): the
+        solver signs with it and never sees the master."""
+        if not self.connect:
+            return
+        from services import signing  # zenoh only where jobs stream
+
+        master = signing.read_master()
+        if master is not None:
+            signing.write_job_key(Path(job.out_dir), job.id, master)
+
     def start(self, job: Job) -> None:
         out = Path(job.out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        self.provision(job)
         log = open(out / "job.log", "a")
         p = subprocess.Popen(self.command(job), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                              env={**os.environ, "NUMBA_NUM_THREADS": str(self.threads)})

@@ -79,6 +79,7 @@ class SlurmLauncher(LocalLauncher):
     def start(self, job: Job) -> None:
         out = Path(job.out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        self.provision(job)
         n = sum(1 for _ in out.glob("submission-*.sbatch")) + 1
         path = out / f"submission-{n}.sbatch"
         path.write_text(self.script(job))

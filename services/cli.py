@@ -52,7 +52,7 @@ def make_stream_sinks(args, control, out: Path, ranks: int) -> list:
     from services.zsession import credentials
 
     job = args.job or re.sub(r"[^A-Za-z0-9_.-]", "-", Path(out).resolve().name) or "job"
-    opts = StreamOptions(job=job, connect=args.connect, creds=credentials("member"), max_points=args.max_points,
+    opts = StreamOptions(job=job, connect=args.connect, creds=credentials("solver"), max_points=args.max_points,
                          ranks=ranks, out_dir=str(Path(out).resolve()))
     sink = ZenohSink(opts, control)
     sink.connect()
@@ -67,6 +67,8 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
                    "generated on first start)")
     p.add_argument("--no-auth", action="store_true", help="no authentication or access control (testing only)")
     p.add_argument("--print-config", action="store_true", help="print the configuration (for zenohd -c) and exit")
+    p.add_argument("--job-key", metavar="JOB", help="print the signing key of job JOB (hex, for SLOSH_JOB_KEY on a "
+                   "host without the master key) and exit")
     p.set_defaults(func=cmd_router)
 
     svc = sub.add_parser("service", help="run a service").add_subparsers(dest="service", required=True)
@@ -283,7 +285,7 @@ def cmd_analytics(args) -> int:
 
     def go():
         settings = _pot_settings(args)
-        cfg = service.AnalyticsConfig(out=args.out, job=args.job, connect=args.connect, creds=credentials("member"),
+        cfg = service.AnalyticsConfig(out=args.out, job=args.job, connect=args.connect, creds=credentials("service"),
                                       settings=settings)
         return service.main(cfg)
 
@@ -301,7 +303,7 @@ def cmd_viewer(args) -> int:
     if args.no_server and not args.rrd:
         print("error: --no-server needs --rrd DIR (otherwise nothing is shown or kept)", file=sys.stderr)
         return EXIT_BAD_INPUT
-    cfg = service.ViewerConfig(job=args.job, connect=args.connect, creds=credentials("member"), bind=args.bind,
+    cfg = service.ViewerConfig(job=args.job, connect=args.connect, creds=credentials("viewer"), bind=args.bind,
                                port=args.port, memory_limit=args.memory_limit, web=args.web, web_port=args.web_port,
                                rrd_dir=args.rrd, grpc=not args.no_server,
                                opts=BridgeOptions(max_points=args.max_points, vmax_bar=args.pressure_max))
@@ -427,7 +429,21 @@ def _service(fn):
 
 
 def cmd_router(args) -> int:
-    from services import router
+    from services import router, signing, wire
+
+    if args.job_key is not None:
+        try:
+            job = wire.keys.check_job(args.job_key)
+        except ValueError as err:
+            print(f"error: --job-key: {err}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        master = signing.read_master()
+        if master is None:
+            print(f"error: no master key at {signing.master_file()} (start `slosh router` once with authentication)",
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
+        print(signing.job_key(master, job).hex())
+        return 0
 
     cfg = router.RouterConfig(listen=args.listen or router.RouterConfig().listen, connect=args.connect or [],
                               users_file=args.users, auth=not args.no_auth)
@@ -439,7 +455,7 @@ def cmd_recorder(args) -> int:
     from services.zsession import credentials, slosh_home
 
     cfg = recorder.RecorderConfig(out=args.out or slosh_home() / "recordings", job=args.job, connect=args.connect,
-                                  creds=credentials("member"), segment_bytes=args.segment_size,
+                                  creds=credentials("service"), segment_bytes=args.segment_size,
                                   segment_seconds=args.segment_time, gap_timeout=args.gap_timeout)
     return _service(lambda: recorder.main(cfg))
 
@@ -482,7 +498,7 @@ def cmd_replay(args) -> int:
     from services.zsession import credentials
 
     cfg = replay.ReplayConfig(files=args.files, speed=None if args.fast else args.speed, job=args.job,
-                              connect=args.connect, creds=credentials("member"))
+                              connect=args.connect, creds=credentials("solver"))
     return _service(lambda: replay.main(cfg))
 
 

@@ -33,7 +33,7 @@ import zenoh.ext as zx
 
 from pydantic import TypeAdapter
 
-from services import wire
+from services import signing, wire
 from services.wire import models, proto
 from services.wire.envelope import Envelope
 from services.zsession import Credentials, open_session
@@ -55,6 +55,7 @@ class StreamOptions:
     linger: float = 1.0  # [s] kept open after the run so late subscribers can recover from the caches
     ranks: int = 1
     out_dir: str = ""
+    job_key: bytes | None = None  # signs the job's messages (services.signing); None: solver_key(job, out_dir)
 
 
 class ZenohSink:
@@ -79,6 +80,14 @@ class ZenohSink:
         self._threads: list[threading.Thread] = []
         self._holders: list = []  # subscribers/queryables kept alive until close
         self._seq_lock = threading.Lock()
+        self.key = opts.job_key if opts.job_key is not None else signing.solver_key(self.job, opts.out_dir or None)
+        if self.key is None and opts.creds is not None:
+            print(f"warning: job {self.job}: no job key (SLOSH_JOB_KEY, {signing.JOB_KEY_FILE} in the run directory, "
+                  f"or {signing.master_file()}): the messages go out unsigned and services that check refuse them",
+                  file=sys.stderr)
+
+    def _att(self, key_expr: str, env: Envelope, payload: bytes) -> bytes:
+        return signing.attach(self.key, key_expr, env.pack(), payload)
 
     # ---- Sink ------------------------------------------------------------------
     def connect(self) -> None:
@@ -99,8 +108,8 @@ class ZenohSink:
                 sample_miss_detection=zx.MissDetectionConfig(heartbeat=0.5), publisher_detection=True)
         m = meta_message(meta, self.job, self.opts)
         self.meta_bytes = m.encode()
-        self.meta_env = Envelope.now(0, self.epoch).pack()
         mk = wire.key(self.job, "meta")
+        self.meta_env = self._att(mk, Envelope.now(0, self.epoch), self.meta_bytes)
         self._holders.append(s.declare_queryable(mk, self._answer_meta))
         s.put(mk, self.meta_bytes, attachment=self.meta_env, priority=wire.STREAMS["meta"].priority,
               congestion_control=zenoh.CongestionControl.BLOCK)
@@ -164,7 +173,8 @@ class ZenohSink:
                 return
             stream, seq, step, item = got
             try:
-                self.pubs[stream].put(self._encode(stream, seq, item), attachment=Envelope.now(seq, self.epoch, step).pack())
+                pub, payload = self.pubs[stream], self._encode(stream, seq, item)
+                pub.put(payload, attachment=self._att(str(pub.key_expr), Envelope.now(seq, self.epoch, step), payload))
             except Exception as err:  # a publishing error must not take the run down
                 print(f"error: publishing {stream} seq {seq}: {err}", file=sys.stderr)
 
@@ -192,9 +202,10 @@ class ZenohSink:
         self.seq["particles_info"] = seq + 1
         info = models.ParticlesInfo(seq=seq, epoch=snap.epoch, step=snap.step, time=snap.time, rank=0,
                                     points=len(speed), particles=n, decimation=k)
-        env = Envelope.now(seq, self.epoch, snap.step).pack()
-        self.pubs["particles_info"].put(info.encode(), attachment=env)
-        self.pubs["particles"].put(payload, attachment=env)
+        env = Envelope.now(seq, self.epoch, snap.step)
+        for name, body in (("particles_info", info.encode()), ("particles", payload)):
+            pub = self.pubs[name]
+            pub.put(body, attachment=self._att(str(pub.key_expr), env, body))
 
     def _answer_meta(self, query: zenoh.Query) -> None:
         query.reply(wire.key(self.job, "meta"), self.meta_bytes, attachment=self.meta_env)

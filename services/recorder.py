@@ -19,6 +19,8 @@ construction:
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import json
 import sys
 import threading
@@ -29,11 +31,11 @@ from pathlib import Path
 import zenoh
 import zenoh.ext as zx
 
-from services import wire
+from services import signing, wire
 from services.mcapio import SEGMENT_RE, FileReport, SegmentWriter, iter_file, segment_name, segments, write_index
 from services.seqtrack import SeqTracker
 from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, open_session, stop_on_signals
+from services.zsession import Credentials, ask_all, open_session, stop_on_signals
 
 _FINAL = {"completed", "failed", "cancelled", "paused"}
 
@@ -79,6 +81,10 @@ class ByteQueue:
             return item
 
 
+DIGEST_WINDOW = 8192  # messages per stream whose content a duplicate is compared with
+MAX_CONFLICT_COPIES = 1000
+
+
 class JobRecording:
     """The recording of one job: its segments, index and sequence state."""
 
@@ -96,6 +102,9 @@ class JobRecording:
         self.lost = 0
         self.close_at: float | None = None
         self.next_n = 0
+        # digests of the latest messages of each stream: a duplicate with other content is a conflict
+        self.digests: dict[str, collections.OrderedDict] = {}
+        self.conflicts = 0
         self._restore()
 
     # ---- state across restarts -------------------------------------------------------------
@@ -154,8 +163,16 @@ class JobRecording:
         """Record one message (ValueError for a malformed meta or status: not written)."""
         tkey = f"{topic}#{env.epoch}"
         tr = self.trackers.setdefault(tkey, SeqTracker())
+        digest = hashlib.blake2b(payload, digest_size=16).hexdigest()
+        seen = self.digests.setdefault(tkey, collections.OrderedDict())
         if not tr.add(env.seq):
+            first = seen.get(env.seq)
+            if first is not None and first != digest:
+                self._conflict(tkey, env, payload, first, digest)
             return
+        seen[env.seq] = digest
+        if len(seen) > DIGEST_WINDOW:
+            seen.popitem(last=False)
         state = None
         if stream == "meta":
             wire.models.Meta.decode(payload)
@@ -174,6 +191,26 @@ class JobRecording:
                 self.pending.setdefault((tkey, lo), time.monotonic())
         if state is not None:
             self.close_at = time.monotonic() + self.cfg.close_after_final if state in _FINAL else None
+
+    def _conflict(self, tkey: str, env: Envelope, payload: bytes, first: str, second: str) -> None:
+        """The same message number twice with different content: both cannot be the run's
+        record. The first copy stays in the recording, the second is kept beside it, and the
+        conflict is reported and listed in the index, so verify fails until someone decides."""
+        self.conflicts += 1
+        topic, epoch = tkey.split("#")
+        kept = None
+        if self.conflicts <= MAX_CONFLICT_COPIES:
+            d = self.dir / "conflicts"
+            d.mkdir(exist_ok=True)
+            kept = d / f"{topic.replace('/', '_')}-e{epoch}-s{env.seq}-{second[:8]}.bin"
+            kept.write_bytes(payload)
+        self.report("error", self.job, f"CONFLICT {topic} epoch {epoch} seq {env.seq}: arrived twice with different "
+                    f"content ({first[:12]} recorded, {second[:12]} " + (f"kept in {kept})" if kept else "not kept)")
+                    + "; two publishers of one job? `slosh mcap verify` fails on it",
+                    {"topic": topic, "epoch": int(epoch), "seq": env.seq, "recorded": first, "other": second})
+        if self.entries:
+            self.entries[-1].setdefault("conflicts", []).append([tkey, env.seq, first, second])
+            write_index(self.dir, self.entries)
 
     def tick(self, now: float) -> None:
         self._check_gaps(now)
@@ -219,6 +256,7 @@ class Recorder:
         self._logged_keys: set[str] = set()
         self.received = 0
         self._log_seq = 0
+        self.gate = signing.Gate(lambda job, msg: self.report("error", job, msg))
 
     def report(self, level: str, job: str | None, message: str, data: dict | None = None) -> None:
         print(f"recorder {level}: {job + ': ' if job else ''}{message}", file=sys.stderr, flush=True)
@@ -242,13 +280,13 @@ class Recorder:
             pk = wire.parse(key_expr)
             if pk.part == "recorder":
                 return  # our own reports: not part of the run's record
-            env = Envelope.unpack(att)
+            env = self.gate.admit(key_expr, pk, att, payload)
         except (wire.UnknownKey, EnvelopeError) as err:
             if key_expr not in self._logged_keys and len(self._logged_keys) < 10_000:
                 self._logged_keys.add(key_expr)
                 print(f"recorder: ignoring {key_expr}: {err}", file=sys.stderr)
             return
-        if self.cfg.job is not None and pk.job != self.cfg.job:
+        if env is None or (self.cfg.job is not None and pk.job != self.cfg.job):
             return
         job = self.jobs.get(pk.job)
         if job is None:
@@ -261,11 +299,7 @@ class Recorder:
             self.report("error", pk.job, f"{key_expr} seq {env.seq}: malformed message ignored: {err}")
 
     def _ask_meta(self, job: str) -> None:
-        def on_reply(reply):
-            if reply.ok is not None:
-                self._on_sample(reply.ok)
-
-        self.session.get(wire.key(job, "meta"), on_reply)
+        ask_all(self.session, wire.key(job, "meta"), self._on_sample)
 
     def run(self, stop: threading.Event, ready=None) -> int:
         cfg = self.cfg
@@ -276,8 +310,9 @@ class Recorder:
                 self.session, keyexpr, self._on_sample, history=zx.HistoryConfig(detect_late_publishers=True),
                 recovery=zx.RecoveryConfig(heartbeat=True), subscriber_detection=True)
             miss = sub.sample_miss_listener(self._on_miss)
-            self.session.get(wire.key(cfg.job, "meta") if cfg.job else wire.keys.all_jobs("meta"),
-                             lambda r: r.ok is not None and self._on_sample(r.ok))
+            ask_all(self.session, wire.key(cfg.job, "meta") if cfg.job else wire.keys.all_jobs("meta"), self._on_sample)
+            if self.gate.verifier is None:
+                print(f"recorder warning: {signing.unverified_note()}", file=sys.stderr)
             print(f"slosh recorder: {keyexpr} -> {cfg.out}", file=sys.stderr, flush=True)
             if ready is not None:
                 ready()

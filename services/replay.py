@@ -5,7 +5,10 @@ Messages go out in recording order with their recorded sequence numbers and epoc
 envelope), on the keys of ``--job`` (default: the recorded job), all at one priority so
 that Zenoh keeps that order end to end. The meta is answered to
 late joiners by a queryable. Samples filled from ``probes.h5`` are not replayed (they
-were never live); ``slosh mcap export`` includes them.
+were never live); ``slosh mcap export`` includes them. Only the solver's streams are
+replayed, signed with the key of ``--job`` (``services.signing.solver_key``) under the
+``solver`` identity: the recorded impacts, statistics and service logs are the analytics'
+and the recorder's to publish, and the analytics derives them again from the replay.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from pathlib import Path
 
 import zenoh
 
-from services import wire
+from services import signing, wire
 from services.mcapio import FILL_EPOCH, iter_recording, read_meta, segments
 from services.wire import proto
 from services.wire.envelope import Envelope
@@ -34,6 +37,7 @@ class ReplayConfig:
     connect: list[str] | None = None
     creds: Credentials | None = None
     linger: float = 1.0  # [s] the meta queryable stays this long after the last message
+    job_key: bytes | None = None  # None: signing.solver_key(job)
 
 
 def _step(stream: str, data: bytes, info_steps: dict[int, int], seq: int) -> int:
@@ -58,12 +62,13 @@ def main(cfg: ReplayConfig, stop: threading.Event | None = None, ready=None) -> 
     meta_bytes = meta.model_copy(update={"job": job}).encode()
     stop = stop or threading.Event()
     info_steps: dict[int, int] = {}
-    sent = skipped = 0
+    sent = skipped = not_solver = 0
+    key = cfg.job_key if cfg.job_key is not None else signing.solver_key(job)
     with open_session(cfg.connect, cfg.creds) as s:
         pubs: dict[str, zenoh.Publisher] = {}
-        meta_env = Envelope.now(0, meta.epoch).pack()
-        q = s.declare_queryable(wire.key(job, "meta"), lambda query: query.reply(wire.key(job, "meta"), meta_bytes,
-                                                                                  attachment=meta_env))
+        mk = wire.key(job, "meta")
+        meta_env = signing.attach(key, mk, Envelope.now(0, meta.epoch).pack(), meta_bytes)
+        q = s.declare_queryable(mk, lambda query: query.reply(mk, meta_bytes, attachment=meta_env))
         if ready is not None:
             ready()
         t0_rec = t0 = None
@@ -76,6 +81,9 @@ def main(cfg: ReplayConfig, stop: threading.Event | None = None, ready=None) -> 
                 continue
             topic = rec.topic.split("/", 2)
             topic = f"{topic[0]}/{job}/{topic[2]}"
+            if not signing.signed_stream(wire.parse(topic)):
+                not_solver += 1
+                continue
             data = rec.data
             if rec.stream == "meta":
                 if rec.epoch in metas_sent:
@@ -94,12 +102,14 @@ def main(cfg: ReplayConfig, stop: threading.Event | None = None, ready=None) -> 
                     topic, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
                     priority=zenoh.Priority.DATA)
             env = Envelope.now(rec.seq, rec.epoch, _step(rec.stream, rec.data, info_steps, rec.seq))
-            pub.put(data, attachment=env.pack())
+            pub.put(data, attachment=signing.attach(key, topic, env.pack(), data))
             sent += 1
         time.sleep(cfg.linger)
         q.undeclare()
         for p in pubs.values():
             p.undeclare()
     print(f"replayed {sent} messages of {len(files)} segment(s) as job {job}"
-          + (f" ({skipped} filled samples not replayed)" if skipped else ""), file=sys.stderr)
+          + (f" ({skipped} filled samples not replayed)" if skipped else "")
+          + (f" ({not_solver} messages of the services not replayed: the analytics derives them again)"
+             if not_solver else ""), file=sys.stderr)
     return 0

@@ -8,6 +8,7 @@ where the recording has none.
 
 from __future__ import annotations
 
+import json
 import csv
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,7 @@ class VerifyReport:
     rows: Rows
     missing_steps: np.ndarray
     mismatch: str | None = None  # against probes.h5, when asked
+    conflicts: list = field(default_factory=list)  # [topic#epoch, seq, digest recorded, digest other] (index.json)
 
     @property
     def snapshots_missing(self) -> int:
@@ -69,7 +71,7 @@ class VerifyReport:
             return not s.tracker.missing()
 
         return (all(clean(s) for s in self.streams.values()) and self.rows.duplicates == 0
-                and len(self.missing_steps) == 0 and self.mismatch is None)
+                and len(self.missing_steps) == 0 and self.mismatch is None and not self.conflicts)
 
 
 def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None,
@@ -140,10 +142,24 @@ def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     if ends and ends[-1][1] == "completed":
         expected = np.union1d(expected, [ends[-1][0]])
     missing = np.setdiff1d(expected, rows.step)
-    rep = VerifyReport(files, streams, rows, missing)
+    rep = VerifyReport(files, streams, rows, missing, conflicts=recorded_conflicts(paths))
     if against is not None:
         rep.mismatch = compare_with_probes_h5(rows, against)
     return rep
+
+
+def recorded_conflicts(paths: list[Path]) -> list:
+    """The conflicts the recorder listed in the index of the job directories given."""
+    out = []
+    for d in {p if p.is_dir() else p.parent for p in map(Path, paths)}:
+        idx = d / "index.json"
+        try:
+            entries = json.loads(idx.read_text())["segments"] if idx.exists() else []
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        for e in entries:
+            out += e.get("conflicts", []) if isinstance(e, dict) else []
+    return out
 
 
 def compare_with_probes_h5(rows: Rows, path: Path) -> str | None:
@@ -180,6 +196,11 @@ def format_report(rep: VerifyReport) -> str:
                      f"(the run's snapshots/ directory has them)")
     if rep.mismatch is not None:
         lines.append(f"MISMATCH: {rep.mismatch}")
+    for tkey, seq, first, other in rep.conflicts[:10]:
+        lines.append(f"CONFLICT: {tkey.replace('#', ' epoch ')} seq {seq} arrived twice with different content "
+                     f"({first[:12]} recorded, {other[:12]} kept in conflicts/)")
+    if len(rep.conflicts) > 10:
+        lines.append(f"... {len(rep.conflicts) - 10} more conflicts")
     lines.append("verdict: every sample exactly once" if rep.ok else "verdict: INCOMPLETE (see above)")
     return "\n".join(lines)
 

@@ -3,7 +3,9 @@ user/password authentication against the router, clear errors.
 
 Credentials: ``SLOSH_ZENOH_USER`` / ``SLOSH_ZENOH_PASSWORD`` when set; otherwise the local
 users file that ``slosh router`` generates (``$SLOSH_HOME/zenoh/users.txt``), the first
-user of the role asked for (``operator`` for the gateway, ``member`` for everything else).
+user of the role asked for: ``operator`` for the gateway, ``solver`` for ``slosh run
+--stream`` and ``slosh replay``, ``service`` for the recorder and the analytics, ``viewer``
+for the viewer bridge (what each role may do: ``services.router.acl``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ from pathlib import Path
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-ROLES = ("operator", "member", "router")
+ROLES = ("operator", "solver", "service", "viewer", "router")
+#: the single non-operator role before the split into solver / service / viewer (issue 15)
+LEGACY_MEMBER = "member"
 
 
 class ServiceError(RuntimeError):
@@ -42,13 +46,17 @@ class User:
 
 
 def read_users(path: Path) -> list[User]:
-    """``name:password:role`` lines (``#`` comments); roles operator, member, router."""
+    """``name:password:role`` lines (``#`` comments); roles ``ROLES``."""
     users = []
     for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         parts = line.split(":")
+        if len(parts) == 3 and parts[2] == LEGACY_MEMBER:
+            raise ServiceError(f"{path}:{n}: role member is gone: it could write every job's data. Give each "
+                               f"identity one of solver, service, viewer (or delete the file: `slosh router` "
+                               f"generates one user per role)")
         if len(parts) != 3 or not all(parts) or parts[2] not in ROLES:
             raise ServiceError(f"{path}:{n}: expected name:password:role with role one of {', '.join(ROLES)}")
         users.append(User(*parts))
@@ -61,12 +69,35 @@ def write_default_users(path: Path) -> list[User]:
     """Generate one user per role with random passwords, owner-only permissions."""
     users = [User(role, secrets.token_urlsafe(18), role) for role in ROLES]
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = "# slosh Zenoh users: name:password:role (operator may command jobs; member may not)\n"
+    _write_users(path, users)
+    return users
+
+
+def upgrade_generated_users(path: Path) -> bool:
+    """A users file that ``write_default_users`` wrote before the member role was split:
+    replace its ``member`` user by a solver, a service and a viewer (new passwords), keep
+    the others. Files written by hand are left to their owner (``read_users`` says why)."""
+    lines = Path(path).read_text().splitlines()
+    if not lines or not lines[0].startswith("# slosh Zenoh users"):
+        return False
+    users = [ln.split(":") for ln in lines[1:] if ln.strip() and not ln.startswith("#")]
+    if sorted(u[2] for u in users if len(u) == 3) != sorted(("operator", LEGACY_MEMBER, "router")) or any(
+            len(u) != 3 or u[0] != u[2] for u in users):
+        return False
+    keep = [User(*u) for u in users if u[2] != LEGACY_MEMBER]
+    new = [User(role, secrets.token_urlsafe(18), role) for role in ROLES if role not in {u.role for u in keep}]
+    _write_users(path, keep + new)
+    return True
+
+
+def _write_users(path: Path, users: list[User]) -> None:
+    text = ("# slosh Zenoh users: name:password:role. operator: commands jobs (the gateway); solver: a job's\n"
+            "# data (slosh run --stream, slosh replay); service: impacts, stats (recorder, analytics);\n"
+            "# viewer: reads only; router: router-to-router\n")
     text += "".join(f"{u.name}:{u.password}:{u.role}\n" for u in users)
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(text)
-    return users
 
 
 @dataclass(frozen=True)
@@ -75,7 +106,7 @@ class Credentials:
     password: str
 
 
-def credentials(role: str = "member", users_file: Path | None = None) -> Credentials | None:
+def credentials(role: str, users_file: Path | None = None) -> Credentials | None:
     """The credentials this process connects with (None: connect without authentication)."""
     user, pw = os.environ.get("SLOSH_ZENOH_USER"), os.environ.get("SLOSH_ZENOH_PASSWORD")
     if user and pw:
@@ -107,6 +138,14 @@ def open_session(connect: list[str] | None = None, creds: Credentials | None = N
         hint = "" if creds else " (no credentials: set SLOSH_ZENOH_USER/PASSWORD or run the router on this host)"
         raise ServiceError(f"cannot connect to a Zenoh router at {where}{hint}: start one with `slosh router`, "
                            f"or check the credentials ({err})") from None
+
+
+def ask_all(session: zenoh.Session, key_expr: str, on_sample) -> None:
+    """Query every matching queryable and hand each reply's sample to ``on_sample``. No
+    consolidation: with Zenoh's default one reply per key wins, and another identity's
+    forged answer could hide the real one (the consumer checks each: ``services.signing``)."""
+    session.get(key_expr, lambda r: r.ok is not None and on_sample(r.ok), target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE)
 
 
 def stop_on_signals(stop: threading.Event | None = None) -> threading.Event:

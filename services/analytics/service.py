@@ -18,6 +18,7 @@ run completes: the final statistics (with bootstrap intervals), ``impacts.csv``,
 
 from __future__ import annotations
 
+import os
 import queue
 import sys
 import threading
@@ -30,14 +31,14 @@ import numpy as np
 import zenoh
 import zenoh.ext as zx
 
-from services import wire
+from services import signing, wire
 from services.analytics import report
 from services.analytics.core import JobAnalysis, RecordInfo, Settings
 from services.analytics.offline import write_outputs
 from services.analytics.store import Store
 from services.wire import models, proto
 from services.wire.envelope import Envelope, EnvelopeError
-from services.zsession import Credentials, open_session, slosh_home, stop_on_signals
+from services.zsession import Credentials, ask_all, open_session, slosh_home, stop_on_signals
 
 
 @dataclass
@@ -52,18 +53,49 @@ class AnalyticsConfig:
     report: bool = True
 
 
+def run_directory(out_dir: str) -> tuple[Path | None, str | None]:
+    """The run directory a meta names, when it is one on this host that this service may
+    write its ``analytics/`` into: absolute and normalised (no ``..``, no symbolic link),
+    owned by this user, holding the solver's ``probes.h5`` or ``run.json``. Else None, and why (None when the
+    run is simply on another host)."""
+    if not out_dir:
+        return None, None
+    p = Path(out_dir)
+    if not p.is_absolute() or ".." in p.parts:
+        return None, "not an absolute normalised path"
+    if not p.is_dir():
+        return None, None  # on another host (or gone): $SLOSH_HOME/analytics/<job>
+    if p.resolve() != p:
+        return None, "it goes through a symbolic link"
+    if p.stat().st_uid != os.geteuid():
+        return None, "owned by another user"
+    if not ((p / "probes.h5").is_file() or (p / "run.json").is_file()):
+        return None, "it holds no probes.h5 or run.json: not a run directory"
+    return p, None
+
+
 class LiveJob:
     def __init__(self, meta: models.Meta, cfg: AnalyticsConfig, session: zenoh.Session, log):
         self.meta, self.cfg, self.session, self.log = meta, cfg, session, log
+        self.run_dir, why = run_directory(meta.out_dir)
+        if why:
+            log(f"{meta.job}: the meta's out_dir {meta.out_dir!r} is not used ({why})")
         self.dir = self._directory(meta)
         self.store = Store(self.dir)
         self.job = JobAnalysis(RecordInfo.from_meta(meta), cfg.settings)
-        self.impacts_pub = session.declare_publisher(wire.key(meta.job, "impacts"),
-                                                     congestion_control=zenoh.CongestionControl.BLOCK,
-                                                     priority=wire.STREAMS["impacts"].priority)
-        self.stats_pub = session.declare_publisher(wire.key(meta.job, "stats"), priority=wire.STREAMS["stats"].priority)
+        # with the publisher caches of the key table: a recorder or viewer that was down, or a
+        # router restart, recovers what was published meanwhile
+        self.impacts_pub, self.stats_pub = (zx.declare_advanced_publisher(
+            session, wire.key(meta.job, name), congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=wire.STREAMS[name].priority, reliability=zenoh.Reliability.RELIABLE,
+            cache=zx.CacheConfig(max_samples=wire.STREAMS[name].cache),
+            sample_miss_detection=zx.MissDetectionConfig(heartbeat=0.5), publisher_detection=True)
+            for name in ("impacts", "stats"))
         self.pending: list = []
         self.seq = 0
+        # impacts and stats are each one sequence over the whole job (envelope epoch 0; the run's
+        # epoch is in the impact): a resumed run continues them, and so does a restart of this
+        # service (stats_seq is committed with the state)
         self.stats_seq = 0
         self.last_stats = 0.0
         self.final_step: int | None = None
@@ -75,14 +107,18 @@ class LiveJob:
             self.job.t_last = state["t_last"]
             self.seq = len(self.job.impacts)
             self.finished = bool(state.get("finished"))
+            self.stats_seq = state.get("stats_seq", -1) + 1
+            last = self.store.get("stats")
+            if last is not None and "stats_seq" in state:  # in case it never went out before the kill
+                self.stats_pub.put(models.StatsMsg.model_validate(last).encode(), attachment=Envelope.now(
+                    self.stats_seq - 1, 0, self.job.engine.last_step).pack())
             log(f"{meta.job}: resumed from {self.dir} at step {self.job.engine.last_step} ({self.seq} impacts)")
 
     def _directory(self, meta: models.Meta) -> Path:
         if self.cfg.out is not None:
             return self.cfg.out / meta.job
-        run = Path(meta.out_dir) if meta.out_dir else None
-        if run is not None and run.is_dir():
-            return run / "analytics"
+        if self.run_dir is not None:
+            return self.run_dir / "analytics"
         return slosh_home() / "analytics" / meta.job
 
     def on_probes(self, d: dict, env: Envelope) -> None:
@@ -103,7 +139,7 @@ class LiveJob:
 
     def _fill_hole(self, first: int, upto: int) -> None:
         """Steps first..upto-1 never reached us (the service was down longer than the cache)."""
-        path = Path(self.meta.out_dir) / "probes.h5" if self.meta.out_dir else None
+        path = self.run_dir / "probes.h5" if self.run_dir is not None else None
         if path is None or not path.exists():
             self.log(f"{self.meta.job}: ERROR steps {first}..{upto - 1} missing and no probes.h5 here to fill them")
             return
@@ -118,7 +154,7 @@ class LiveJob:
     def _publish(self, new) -> None:
         for imp in new:
             msg = self.job.impact_msg(imp, self.seq)
-            self.impacts_pub.put(msg.encode(), attachment=Envelope.now(self.seq, imp.epoch, imp.step).pack())
+            self.impacts_pub.put(msg.encode(), attachment=Envelope.now(self.seq, 0, imp.step).pack())
             self.seq += 1
         self.pending.extend(new)
 
@@ -132,10 +168,9 @@ class LiveJob:
         msg = self.job.stats_msg(self.meta.job, rows, final)
         first = self.seq - len(self.pending)
         self.store.commit(self.pending, first, {"engine": self.job.engine.state(), "t_last": self.job.t_last,
-                                                "finished": final}, msg.model_dump_json())
+                                                "finished": final, "stats_seq": self.stats_seq}, msg.model_dump_json())
         self.pending = []
-        self.stats_pub.put(msg.encode(), attachment=Envelope.now(self.stats_seq, self.job.engine.epoch,
-                                                                 self.job.engine.last_step).pack())
+        self.stats_pub.put(msg.encode(), attachment=Envelope.now(self.stats_seq, 0, self.job.engine.last_step).pack())
         self.stats_seq += 1
 
     def on_status(self, st: models.Status) -> None:
@@ -149,7 +184,7 @@ class LiveJob:
         self._commit(rows, final=True)
         self.finished = True
         if self.cfg.report:
-            src = Path(self.meta.out_dir) / "probes.h5" if self.meta.out_dir else None
+            src = self.run_dir / "probes.h5" if self.run_dir is not None else None
             report.write_report(self.job, src if src is not None and src.exists() else None, self.dir / "report")
         write_outputs(self.job, self.dir, rows)  # stats.json last: it says the job's record is complete
         self.log(f"{self.meta.job}: final statistics of {len(self.job.impacts)} impacts written to {self.dir}")
@@ -164,6 +199,7 @@ class Analytics:
         self.q: queue.Queue = queue.Queue(maxsize=4096)
         self.session: zenoh.Session | None = None
         self._ignored: set[str] = set()
+        self.gate = signing.Gate(lambda job, msg: self.log(f"{job}: {msg}"))
 
     def log(self, msg: str) -> None:
         print(f"analytics: {msg}", file=sys.stderr, flush=True)
@@ -175,8 +211,8 @@ class Analytics:
     def handle(self, key: str, att: bytes | None, payload: bytes) -> None:
         try:
             pk = wire.parse(key)
-            env = Envelope.unpack(att)
-            if self.cfg.job and pk.job != self.cfg.job:
+            env = self.gate.admit(key, pk, att, payload)
+            if env is None or (self.cfg.job and pk.job != self.cfg.job):
                 return
             if pk.stream == "meta":
                 if pk.job not in self.metas:
@@ -188,9 +224,10 @@ class Analytics:
             job = self.jobs.get(pk.job)
             if job is None:
                 if pk.stream == "probes":
-                    self.waiting.setdefault(pk.job, []).append((key, att, payload))
-                    if len(self.waiting[pk.job]) == 1:
-                        self.session.get(wire.key(pk.job, "meta"), lambda r: r.ok is not None and self._on_sample(r.ok))
+                    waiting = self.waiting.setdefault(pk.job, [])
+                    waiting.append((key, att, payload))
+                    if len(waiting) & (len(waiting) - 1) == 0:  # 1, 2, 4, 8...: ask again while no meta came
+                        ask_all(self.session, wire.key(pk.job, "meta"), self._on_sample)
                 return
             if pk.stream == "probes":
                 job.on_probes(proto.decode_probes(payload), env)
@@ -210,7 +247,9 @@ class Analytics:
                 self.session, k, self._on_sample, history=zx.HistoryConfig(detect_late_publishers=True),
                 recovery=zx.RecoveryConfig(heartbeat=True), subscriber_detection=True)
                 for k in ([base.replace("**", "probes"), base.replace("**", "status")])]
-            self.session.get(base.replace("**", "meta"), lambda r: r.ok is not None and self._on_sample(r.ok))
+            ask_all(self.session, base.replace("**", "meta"), self._on_sample)
+            if self.gate.verifier is None:
+                self.log(f"warning: {signing.unverified_note()}")
             self.log(f"listening on {base.replace('**', 'probes')}")
             if ready is not None:
                 ready()

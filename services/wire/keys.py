@@ -5,22 +5,26 @@ in every message envelope and in the MCAP profile; a consumer refuses a major ve
 does not know.
 
 ====================================  =========  ====================  ========  ==========  ============
-key                                   encoding   schema                from      priority    publisher cache
+key                                   encoding   schema                writer    priority    publisher cache
 ====================================  =========  ====================  ========  ==========  ============
 ``slosh/<job>/meta``                  json       slosh.v1.Meta         solver    data_high   queryable (late joiners)
 ``slosh/<job>/probes``                protobuf   slosh.v1.ProbeBatch   solver    data_high   512 batches
 ``slosh/<job>/motion``                protobuf   slosh.v1.MotionBatch  solver    data_high   512 batches
 ``slosh/<job>/status``                json       slosh.v1.Status       solver    data_high   120 (about 2 min)
-``slosh/<job>/log/<source>``          json       slosh.v1.Log          all       data        256
+``slosh/<job>/log/<source>``          json       slosh.v1.Log          source's  data        256
 ``slosh/<job>/particles/<rank>``      protobuf   foxglove.PointCloud   solver    data_low    2 snapshots
 ``slosh/<job>/particles/<rank>/info`` json       slosh.v1.ParticlesInfo solver   data_low    16
 ``slosh/<job>/control``               json       slosh.v1.Control      gateway   interactive none (ACL: operators only)
-``slosh/<job>/impacts``               json       slosh.v1.Impact       analytics data_high  (analytics issue)
-``slosh/<job>/stats``                 json       slosh.v1.Stats        analytics data        (analytics issue)
+``slosh/<job>/impacts``               json       slosh.v1.Impact       service   data_high   4096
+``slosh/<job>/stats``                 json       slosh.v1.Stats        service   data        16
 ====================================  =========  ====================  ========  ==========  ============
 
 All streams are reliable with congestion control BLOCK; the publisher bounds how long
 the solver can wait (see ``services.publisher``).
+
+Who may put what (``Stream.writer``, ``LOG_WRITERS``) is enforced by the router's access
+control (``services.router.acl``): a role may put only on its own streams, every other put
+is refused whatever key expression it uses.
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ from dataclasses import dataclass
 import zenoh
 
 #: major.minor of the wire contract (envelope + schemas)
-WIRE_VERSION = (1, 2)  # 1.1: ProbeInfo.size (sensor face); readers of 1.0 data take size 0
+WIRE_VERSION = (1, 3)  # 1.1: ProbeInfo.size (sensor face); readers of 1.0 data take size 0
 # 1.2: Meta.probe_reading (what a probe value is: the wall's load, or before 1.2 "shepard")
+# 1.3: a solver's envelope is followed by the job's 32-byte HMAC tag (services.signing)
 ROOT = "slosh"
 JOB_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 
@@ -45,20 +50,36 @@ class Stream:
     schema: str
     priority: zenoh.Priority
     cache: int  # samples kept by the publisher for recovery (0: none)
+    writer: str  # the Zenoh role allowed to put it (services.zsession.ROLES); log: LOG_WRITERS
 
 
 STREAMS: dict[str, Stream] = {s.name: s for s in (
-    Stream("meta", "meta", "json", "slosh.v1.Meta", zenoh.Priority.DATA_HIGH, 1),
-    Stream("probes", "probes", "protobuf", "slosh.v1.ProbeBatch", zenoh.Priority.DATA_HIGH, 512),
-    Stream("motion", "motion", "protobuf", "slosh.v1.MotionBatch", zenoh.Priority.DATA_HIGH, 512),
-    Stream("status", "status", "json", "slosh.v1.Status", zenoh.Priority.DATA_HIGH, 120),
-    Stream("log", "log/<source>", "json", "slosh.v1.Log", zenoh.Priority.DATA, 256),
-    Stream("particles", "particles/<rank>", "protobuf", "foxglove.PointCloud", zenoh.Priority.DATA_LOW, 2),
-    Stream("particles_info", "particles/<rank>/info", "json", "slosh.v1.ParticlesInfo", zenoh.Priority.DATA_LOW, 16),
-    Stream("control", "control", "json", "slosh.v1.Control", zenoh.Priority.INTERACTIVE_HIGH, 0),
-    Stream("impacts", "impacts", "json", "slosh.v1.Impact", zenoh.Priority.DATA_HIGH, 4096),
-    Stream("stats", "stats", "json", "slosh.v1.Stats", zenoh.Priority.DATA, 16),
+    Stream("meta", "meta", "json", "slosh.v1.Meta", zenoh.Priority.DATA_HIGH, 1, "solver"),
+    Stream("probes", "probes", "protobuf", "slosh.v1.ProbeBatch", zenoh.Priority.DATA_HIGH, 512, "solver"),
+    Stream("motion", "motion", "protobuf", "slosh.v1.MotionBatch", zenoh.Priority.DATA_HIGH, 512, "solver"),
+    Stream("status", "status", "json", "slosh.v1.Status", zenoh.Priority.DATA_HIGH, 120, "solver"),
+    Stream("log", "log/<source>", "json", "slosh.v1.Log", zenoh.Priority.DATA, 256, "-"),
+    Stream("particles", "particles/<rank>", "protobuf", "foxglove.PointCloud", zenoh.Priority.DATA_LOW, 2, "solver"),
+    Stream("particles_info", "particles/<rank>/info", "json", "slosh.v1.ParticlesInfo", zenoh.Priority.DATA_LOW, 16, "solver"),
+    Stream("control", "control", "json", "slosh.v1.Control", zenoh.Priority.INTERACTIVE_HIGH, 0, "operator"),
+    Stream("impacts", "impacts", "json", "slosh.v1.Impact", zenoh.Priority.DATA_HIGH, 4096, "service"),
+    Stream("stats", "stats", "json", "slosh.v1.Stats", zenoh.Priority.DATA, 16, "service"),
 )}
+
+
+#: log sources and the role that writes each one's ``log/<source>``
+LOG_WRITERS = {"solver": "solver", "recorder": "service", "analytics": "service", "gateway": "operator"}
+
+
+def writable(role: str) -> list[str]:
+    """The keys (with ``*`` for the job and the rank) that ``role`` may put on."""
+    out = []
+    for st in STREAMS.values():
+        if st.name == "log":
+            out += [f"{ROOT}/*/log/{src}" for src, w in LOG_WRITERS.items() if w == role]
+        elif st.writer == role:
+            out.append(f"{ROOT}/*/{st.suffix.replace('<rank>', '*')}")
+    return out
 
 
 class UnknownKey(ValueError):

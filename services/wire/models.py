@@ -7,11 +7,18 @@ Every quantity is at the simulated scale in SI units unless its name says ``_shi
 from __future__ import annotations
 
 import json
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from solver.states import RunState
+
+
+#: bounds on what a message may announce (wire fields are never trusted as sizes or paths)
+MAX_RANKS = 1_000_000
+MAX_PROBES = 100_000
+#: an absolute path without NUL, at most PATH_MAX
+Path_ = Annotated[str, Field(max_length=4096, pattern=r"^(/[^\x00]*)?$")]
 
 
 class _Msg(BaseModel):
@@ -34,7 +41,7 @@ class ProbeInfo(_Msg):
 
 class TankInfo(_Msg):
     dims: Literal[2, 3]
-    section: list[tuple[float, float]]  # convex (y, z) cross-section, counter-clockwise [m]
+    section: Annotated[list[tuple[float, float]], Field(max_length=10_000)]  # convex (y, z) cross-section, counter-clockwise [m]
     length: float  # extent along x [m] (3D; 0 in 2D, where the run lives in x = 0)
     pivot: tuple[float, float, float]  # centre of the tank's rotations [m]
 
@@ -47,18 +54,18 @@ class Meta(_Msg):
     case_name: str
     case_hash: str
     case: dict  # the resolved case (the typed model's JSON)
-    dims: int
-    particles: int
-    ranks: int
+    dims: Annotated[int, Field(ge=2, le=3)]
+    particles: Annotated[int, Field(ge=0)]
+    ranks: Annotated[int, Field(ge=1, le=MAX_RANKS)]
     dt: float  # [s]
     t_end: float  # [s]
-    probe_every: int
+    probe_every: Annotated[int, Field(ge=1)]
     report_scale: float  # Froude lambda: ship = model x lambda (lengths, pressures)
     warmup: float  # [s] excluded from impact statistics
     epoch: int
     resume_step: int | None
     tank: TankInfo
-    probes: list[ProbeInfo]
+    probes: Annotated[list[ProbeInfo], Field(max_length=MAX_PROBES)]
     limits: dict[str, float]  # p_reliable, p_hammer, p_cap [Pa]
     #: what the probe pressures are (the case's output.probe_reading): "wall-load", the normal load
     #: the wall model applies per unit area; "shepard", the particles' pressures averaged at the face
@@ -67,8 +74,8 @@ class Meta(_Msg):
     rho0: float  # [kg/m^3]
     g: float  # [m/s^2]
     fill_height: float  # [m]
-    out_dir: str  # where the solver writes probes.h5 (the ground truth) on its host
-    host: str
+    out_dir: Path_  # where the solver writes probes.h5 (the ground truth) on its host
+    host: Annotated[str, Field(max_length=255)]
     started_ns: int
 
 
@@ -97,7 +104,7 @@ class Status(_Msg):
 class Log(_Msg):
     level: Literal["debug", "info", "warning", "error"]
     source: str  # solver, recorder, analytics, gateway...
-    message: str
+    message: Annotated[str, Field(max_length=65_536)]
     t_ns: int
     data: dict = Field(default_factory=dict)
 
@@ -109,8 +116,8 @@ class ParticlesInfo(_Msg):
     epoch: int
     step: int
     time: float  # [s]
-    rank: int
-    points: int
+    rank: Annotated[int, Field(ge=0, lt=MAX_RANKS)]
+    points: Annotated[int, Field(ge=0)]
     particles: int  # before decimation
     decimation: int  # every k-th particle by id
 
@@ -180,7 +187,7 @@ class StatsMsg(_Msg):
     e_target: float
     final: bool
     impacts: int
-    rows: list[StatsRow]
+    rows: Annotated[list[StatsRow], Field(max_length=MAX_PROBES)]
 
 
 MODELS: dict[str, type[_Msg]] = {

@@ -57,11 +57,11 @@ def main() -> None:
                 with lock:
                     impacts.append((m.closed_step, env.pub_ns))
 
-            with open_session([ep], credentials("member")) as ses:
+            with open_session([ep], credentials("viewer")) as ses:
                 subs = [ses.declare_subscriber("slosh/lat/probes", on_probe),
                         ses.declare_subscriber("slosh/lat/impacts", on_impact)]
                 time.sleep(0.5)
-                sink = ZenohSink(StreamOptions(job="lat", connect=[ep], creds=credentials("member"), out_dir=""))
+                sink = ZenohSink(StreamOptions(job="lat", connect=[ep], creds=credentials("solver"), out_dir=""))
                 sink.connect()
                 synthetic.play([sink], n_steps, a.steps_per_s, n_impacts=int(a.seconds * 10))
                 time.sleep(3.0)

@@ -49,7 +49,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         with router_and_recorder(tmp) as (ep, rec):
-            sink = ZenohSink(StreamOptions(job="thru", connect=[ep], creds=credentials("member")))
+            sink = ZenohSink(StreamOptions(job="thru", connect=[ep], creds=credentials("solver")))
             sink.connect()
             sink.on_start(synthetic_meta(n))
             steps_per_s = REF_STEPS_PER_S * a.times

@@ -47,7 +47,7 @@ def main() -> None:
                 for mode in ("plain", "stream") if i % 2 == 0 else ("stream", "plain"):
                     sinks = []
                     if mode == "stream":
-                        s = ZenohSink(StreamOptions(job=f"ovh{i}", connect=[ep], creds=credentials("member")))
+                        s = ZenohSink(StreamOptions(job=f"ovh{i}", connect=[ep], creds=credentials("solver")))
                         s.connect()
                         sinks = [s]
                     summ = run_case(case, tmp / f"{mode}{i}", progress=False, extra_sinks=sinks)

@@ -62,7 +62,7 @@ def main() -> None:
                 _wait(log, "listening on" if name == "analytics" else "slosh viewer: slosh/mem", p)
             viewer, vlog = procs[1]
             server_pids = descendants(viewer.pid)  # the `rerun` entry point and the server binary it runs
-            sink = ZenohSink(StreamOptions(job="mem", connect=[ep], creds=credentials("member")))
+            sink = ZenohSink(StreamOptions(job="mem", connect=[ep], creds=credentials("solver")))
             sink.connect()
             t0 = time.monotonic()
             snaps = synthetic.play([sink], n_steps, 1000.0, snapshot_every=every,

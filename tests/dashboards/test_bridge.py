@@ -34,8 +34,8 @@ def test_live_bridge_writes_every_entity(stack, tmp_path):
     viewer = stack.start("service", "viewer", "--job", "view", "--connect", stack.endpoint, "--port", str(free_port()),
                          "--rrd", str(tmp_path / "rrd"), "--memory-limit", "64MiB", name="viewer")
     viewer.wait_for("slosh viewer: slosh/view")
-    sink = ZenohSink(StreamOptions(job="view", connect=[stack.endpoint], creds=stack.creds("member"),
-                                   out_dir=str(tmp_path / "run")))
+    sink = ZenohSink(StreamOptions(job="view", connect=[stack.endpoint], creds=stack.creds("solver"),
+                                   out_dir=str(tmp_path / "run"), job_key=stack.job_key("view")))
     sink.connect()
     snaps = synthetic.play([sink], N_STEPS, steps_per_s=10_000, snapshot_every=4)
     end = time.monotonic() + 60

@@ -252,6 +252,11 @@ def test_pause_through_zenoh_control(stack, tmp_path):
         log = (tmp_path / "jobs" / jid / "job.log").read_text()
         assert not any("signal" in f.read_text() for f in tmp_path.glob("gateway-*.log"))
         assert json.loads((tmp_path / "jobs" / jid / "run.json").read_text())["reason"] == "pause requested", log
+        # the job signs with the key the gateway gave it (services.signing), never the master
+        key = tmp_path / "jobs" / jid / "job.key"
+        assert oct(key.stat().st_mode & 0o777) == "0o600"
+        assert bytes.fromhex(key.read_text().strip()) == stack.job_key(jid)
+        assert "no job key" not in log
     finally:
         g.terminate()
         g.wait(30)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from services import signing
 from services.zsession import Credentials, read_users
 
 SLOSH = str(Path(sys.executable).parent / "slosh")
@@ -78,6 +79,10 @@ class Stack:
 
     def run(self, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
         return subprocess.run([SLOSH, *args], env=self.env, capture_output=True, text=True, timeout=timeout)
+
+    def job_key(self, job: str) -> bytes:
+        """What the gateway gives a job it launches (services.signing), from this stack's master."""
+        return signing.job_key(signing.read_master(self.home / "zenoh" / "jobs.key"), job)
 
     def creds(self, role: str) -> Credentials:
         u = next(u for u in read_users(self.home / "zenoh" / "users.txt") if u.role == role)

@@ -47,7 +47,8 @@ def offline(run: Path):
 
 
 def stream(stack, out: Path, job: str, steps_per_s: float | None = None) -> None:
-    sink = ZenohSink(StreamOptions(job=job, connect=[stack.endpoint], creds=stack.creds("member"), out_dir=str(out)))
+    sink = ZenohSink(StreamOptions(job=job, connect=[stack.endpoint], creds=stack.creds("solver"), out_dir=str(out),
+                                   job_key=stack.job_key(job)))
     sink.connect()
     synthetic.play([HDF5Sink(out), sink], N_STEPS, steps_per_s)
 
@@ -71,7 +72,7 @@ def test_live_equals_offline(stack, tmp_path):
     ana.wait_for("listening on")
     got = []
     out = tmp_path / "run"
-    with open_session([stack.endpoint], stack.creds("member")) as s:
+    with open_session([stack.endpoint], stack.creds("viewer")) as s:
         sub = s.declare_subscriber("slosh/syn/impacts", lambda smp: got.append(models.ImpactMsg.decode(smp.payload.to_bytes())))
         stats_seen = []
         sub2 = s.declare_subscriber("slosh/syn/stats", lambda smp: stats_seen.append(models.StatsMsg.decode(smp.payload.to_bytes())))
@@ -136,3 +137,30 @@ def test_pot_bad_inputs(stack, tmp_path):
     for path, msg in ((empty, "not a readable HDF5"), (junk, "not an MCAP"), (tmp_path / "nope", "no such file")):
         r = stack.run("pot", str(path))
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_meta_out_dir_is_not_trusted_as_a_path(tmp_path):
+    """Where the analytics writes is never just what a meta says: only a run directory of
+    this user's on this host (else $SLOSH_HOME/analytics/<job>)."""
+    from services.analytics.service import run_directory
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert run_directory(str(run)) == (None, "it holds no probes.h5 or run.json: not a run directory")
+    (run / "run.json").write_text("{}")
+    assert run_directory(str(run)) == (run, None)
+    (tmp_path / "link").symlink_to(run)
+    assert run_directory(str(tmp_path / "link"))[1] == "it goes through a symbolic link"
+    assert run_directory(str(run / ".." / "run"))[1] == "not an absolute normalised path"
+    assert run_directory("relative/dir")[1] == "not an absolute normalised path"
+    assert run_directory("/no/such/dir") == (None, None)  # a run on another host
+    with pytest.raises(ValueError, match="out_dir"):
+        models.Meta.model_validate({**_meta_dict(), "out_dir": "/tmp/x\x00y"})
+    with pytest.raises(ValueError, match="out_dir"):
+        models.Meta.model_validate({**_meta_dict(), "out_dir": "/" + "a" * 5000})
+
+
+def _meta_dict() -> dict:
+    from services.publisher import meta_message
+
+    return json.loads(meta_message(synthetic.meta(), "j", StreamOptions(job="j")).encode())

@@ -1,6 +1,6 @@
-"""Control over Zenoh through the router's access control: a member client's command has
-no effect; the operator's pause checkpoints and ends the run ``paused``; resume streams
-epoch 1 on the same job."""
+"""Control over Zenoh through the router's access control, on a real run: no other role's
+command reaches it, whatever key expression it uses (the whole matrix is in test_acl);
+the operator's pause checkpoints and ends the run ``paused``."""
 
 from __future__ import annotations
 
@@ -13,20 +13,24 @@ from services import wire
 from services.wire import models
 from services.wire.envelope import Envelope
 from services.zsession import ServiceError, open_session
-from tests.services.conftest import free_port
 
 CASE = ["sloshing-2d", "--set", "resolution.H_over_dr=16", "--set", "time.t_end=30"]
 
 
-def command(stack, role: str, job: str, what: str) -> None:
-    with open_session([stack.endpoint], stack.creds(role)) as s:
+WIDE = ["slosh/{job}/*", "slosh/**", "**", "slosh/*/*", "slosh/{job}/control/**", "*/{job}/control",
+        "slosh/{job}/control"]
+
+
+def command(stack, role: str, job: str, what: str, endpoint: str | None = None, wide: bool = False) -> None:
+    with open_session([endpoint or stack.endpoint], stack.creds(role)) as s:
         time.sleep(0.5)  # let the router propagate the solver's subscription
-        s.put(wire.key(job, "control"), models.Control(command=what, by=role).encode(),
-              attachment=Envelope.now(0, 0).pack())
+        for ke in ([k.format(job=job) for k in WIDE] if wide else [wire.key(job, "control")]):
+            s.put(ke, models.Control(command=what, by=role).encode(), attachment=Envelope.now(0, 0).pack())
+            s.delete(ke, attachment=Envelope.now(0, 0).pack())
         time.sleep(0.5)
 
 
-def test_member_cannot_command_operator_can(stack, tmp_path):
+def test_only_the_operator_commands_a_run(stack, tmp_path):
     out = tmp_path / "run"
     solver = stack.start("run", *CASE, "--out", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ctl",
                          "--connect", stack.endpoint, name="solver")
@@ -34,10 +38,10 @@ def test_member_cannot_command_operator_can(stack, tmp_path):
     while not (out / "run.json").exists() and time.monotonic() < end:
         time.sleep(0.1)
     time.sleep(1.0)
-    command(stack, "member", "ctl", "stop")
-    command(stack, "member", "ctl", "pause")
+    for role in ("solver", "service", "viewer"):
+        command(stack, role, "ctl", "stop", wide=True)
     time.sleep(2.0)
-    assert solver.popen.poll() is None, "a member's command stopped the run:\n" + solver.text()
+    assert solver.popen.poll() is None, "a non-operator's command stopped the run:\n" + solver.text()
     command(stack, "operator", "ctl", "pause")
     assert solver.popen.wait(timeout=60) == 0, solver.text()
     run = json.loads((out / "run.json").read_text())
@@ -53,8 +57,9 @@ def test_unauthenticated_client_rejected(stack):
 
 def test_two_routers_operator_commands_across(stack, tmp_path):
     """The cluster shape of deploy/zenoh: the solver on a compute-node router, the operator on
-    the head router; routers authenticate to each other; the member is still refused."""
-    compute = f"tcp/127.0.0.1:{free_port()}"
+    the head router; routers authenticate to each other; other roles are still refused, on
+    either router."""
+    compute = f"unixsock-stream/{stack.home}/compute.sock"
     r2 = stack.start("router", "--listen", compute, "--connect", stack.endpoint, name="router-compute")
     r2.wait_for("listening on")
     out = tmp_path / "run"
@@ -64,7 +69,8 @@ def test_two_routers_operator_commands_across(stack, tmp_path):
     while not (out / "run.json").exists() and time.monotonic() < end:
         time.sleep(0.1)
     time.sleep(1.5)
-    command(stack, "member", "far", "stop")
+    command(stack, "viewer", "far", "stop", wide=True)
+    command(stack, "solver", "far", "stop", endpoint=compute, wide=True)
     time.sleep(1.5)
     assert solver.popen.poll() is None, solver.text()
     command(stack, "operator", "far", "stop")

@@ -119,9 +119,14 @@ def test_solver_killed_recording_readable(stack, tmp_path):
 
 def test_killed_then_resumed_latest_epoch_wins(stack, tmp_path):
     """Checkpoint (SIGUSR2), go on streaming, kill -9, resume: epoch 1 recomputes steps that
-    epoch 0 already streamed; after the spec's rule the recording equals the truncated probes.h5."""
+    epoch 0 already streamed; after the spec's rule the recording equals the truncated probes.h5.
+    The analytics runs through it: its stats and impacts are one sequence over the job, so the
+    recording of them has no gap across the resume either."""
     rec_dir = tmp_path / "rec"
     stack.recorder(rec_dir)
+    ana = stack.start("service", "analytics", "--out", str(tmp_path / "ana"), "--connect", stack.endpoint,
+                      name="analytics")
+    ana.wait_for("listening on")
     out = tmp_path / "run"
     solver = stack.start("run", *CASE, "--set", "time.t_end=3.0", "--out", str(out), "--quiet", "--threads", "1",
                          "--stream", "--job", "ep", "--connect", stack.endpoint, name="solver")
@@ -137,8 +142,14 @@ def test_killed_then_resumed_latest_epoch_wins(stack, tmp_path):
     solver.popen.wait()
     r = stack.run("resume", str(out), "--quiet", "--threads", "1", "--stream", "--job", "ep", "--connect", stack.endpoint)
     assert r.returncode == 0, r.stderr
+    end = time.monotonic() + 60
+    while not (tmp_path / "ana" / "ep" / "stats.json").exists() and time.monotonic() < end:
+        time.sleep(0.2)
+    time.sleep(1.0)
     wait_closed(rec_dir / "ep")
     rep = verify.verify([rec_dir / "ep"], against=out / "probes.h5")
     assert rep.ok, verify.format_report(rep)
     assert rep.rows.superseded > 0, verify.format_report(rep)
+    stats = [s for (t, _e), s in rep.streams.items() if t.endswith("/stats")]
+    assert stats and sum(s.tracker.count for s in stats) >= 3, verify.format_report(rep)
     assert {e for (_t, e) in rep.streams} == {0, 1}

@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
+from services import signing
 from services.mcapio import SegmentWriter, iter_recording, segment_name
 from services.wire import models
 from services.wire.envelope import Envelope
@@ -45,7 +46,7 @@ def test_replay_same_messages_same_order(stack, recording):
     job_dir, _out = recording
     recorded = [(r.topic.split("/", 2)[2], r.seq, r.data) for r in iter_recording([job_dir])]
     got = []
-    with open_session([stack.endpoint], stack.creds("member")) as s:
+    with open_session([stack.endpoint], stack.creds("viewer")) as s:
         def on(sample):
             env = Envelope.unpack(sample.attachment.to_bytes())
             got.append((str(sample.key_expr).split("/", 2)[2], env.seq, sample.payload.to_bytes()))
@@ -126,14 +127,16 @@ def test_export_equals_probes_h5(stack, recording, tmp_path):
 def test_unknown_keys_ignored_with_a_log_line(stack, recording, tmp_path):
     rec_dir = tmp_path / "rec2"
     recorder = stack.recorder(rec_dir)
-    with open_session([stack.endpoint], stack.creds("member")) as s:
+    with open_session([stack.endpoint], stack.creds("solver")) as s:
         time.sleep(0.5)
         s.put("slosh/j1/bogus", b"x", attachment=Envelope.now(0, 0).pack())
         s.put("slosh/j1/status", b"no envelope")
-        s.put("slosh/j2/status", b"{not json", attachment=Envelope.now(0, 0).pack())
+        s.put("slosh/j2/status", b"{not json", attachment=signing.attach(stack.job_key("j2"), "slosh/j2/status",
+                                                                       Envelope.now(0, 0).pack(), b"{not json"))
         time.sleep(1.0)
     assert recorder.popen.poll() is None
-    assert "ignoring slosh/j1/bogus" in recorder.text() and "ignoring slosh/j1/status" in recorder.text()
+    # a key outside the contract is no role's to write: the router drops it before the recorder
+    assert "slosh/j1/bogus" not in recorder.text() and "ignoring slosh/j1/status" in recorder.text()
     assert "slosh/j2/status seq 0: malformed message ignored" in recorder.text()
 
 

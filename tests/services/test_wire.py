@@ -3,6 +3,7 @@ sequence tracker finds every gap and duplicate."""
 
 from __future__ import annotations
 
+import json
 import random
 
 import numpy as np
@@ -39,11 +40,15 @@ def test_every_stream_has_a_schema():
 
 
 def test_envelope():
-    e = Envelope(2**40, 3, -1, 123)
+    e = Envelope(2**32 - 1, 3, -1, 123)
     assert Envelope.unpack(e.pack()) == e
-    for bad in (None, b"", b"x" * 34, e.pack()[:-1]):
+    signed = Envelope.unpack(e.pack() + b"t" * 32)
+    assert signed.tag == b"t" * 32 and signed.seq == e.seq
+    for bad in (None, b"", b"x" * 34, e.pack()[:-1], e.pack() + b"t" * 31):
         with pytest.raises(EnvelopeError):
             Envelope.unpack(bad)
+    with pytest.raises(EnvelopeError, match="sequence number 4294967296 beyond"):  # MCAP's sequence is 32-bit
+        Envelope.unpack(Envelope(2**32, 3, -1, 123).pack())
 
 
 def test_probe_and_motion_batches_bit_exact():
@@ -107,3 +112,24 @@ def test_seq_tracker_finds_gaps_and_duplicates():
     late = min(lost)
     assert t.add(late) and t.count == 1000 - 29  # a late arrival after giving up is kept, not a duplicate
     assert len(t.above) == 0
+
+
+def test_seq_tracker_memory_does_not_follow_the_sequence_number():
+    """One message numbered 2,000,000 and giving up on the gap before it: a few entries,
+    not two million (the recorder grew by 188 MB on that before)."""
+    t = SeqTracker()
+    for s in range(10):
+        t.add(s)
+    t.add(2_000_000)
+    assert t.missing() == [(10, 1_999_999)]
+    t.abandon(10, 1_999_999)
+    assert t.watermark == 2_000_000 and t.missing() == [] and len(t.above) == 0
+    st = t.state()
+    assert len(json.dumps(st)) < 300, st
+    assert t.add(500_000) and t.count == 12  # late, after giving up: recorded once
+    assert not t.add(500_000) and t.duplicates == 1
+    assert SeqTracker.from_state(t.state()).state() == t.state()
+    old = {"watermark": 5, "above": [3, 4, 5, 8], "count": 4, "duplicates": 0, "first": 0, "last": 8,
+           "abandoned": [3, 4, 5]}  # an index written before the ranges
+    t3 = SeqTracker.from_state(old)
+    assert t3.abandoned == [[3, 5]] and t3.missing() == [(6, 7)] and t3.add(4) and not t3.add(4)
