@@ -3,6 +3,7 @@ live Zenoh subscription, ``slosh replay`` streams, and ``slosh mcap to-rrd``."""
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 import rerun as rr
@@ -10,6 +11,9 @@ import rerun as rr
 from dashboards import entities
 from dashboards.blueprint import blueprint
 from services.wire import models, proto
+
+
+EARLY_LIMIT = 20_000  # messages kept while waiting for a job's meta
 
 
 @dataclass
@@ -29,6 +33,9 @@ class Bridge:
         self.critical: list[str] = []
         self.counts = {"particles": 0, "points": 0, "probes": 0, "impacts": 0, "status": 0, "stats": 0, "motion": 0}
         self.info: dict[int, models.ParticlesInfo] = {}
+        # what came before the meta (a viewer started mid-run backfills the impacts and stats of
+        # the publishers' caches before its meta query is answered): placed once the meta is here
+        self.early: collections.deque = collections.deque(maxlen=EARLY_LIMIT)
 
     def on_meta(self, meta: models.Meta) -> None:
         if self.meta is not None and self.meta.case_hash == meta.case_hash:
@@ -38,13 +45,18 @@ class Bridge:
         self.impacts = entities.ImpactView(meta)
         self.rec.send_blueprint(blueprint(self.critical))
         entities.log_static(self.rec, meta, self.opts.vmax_bar)
+        early, self.early = list(self.early), collections.deque(maxlen=EARLY_LIMIT)
+        for item in early:
+            self.handle(*item)
 
     def handle(self, stream: str, payload: bytes, seq: int = -1) -> None:
         if stream == "meta":
             self.on_meta(models.Meta.decode(payload))
             return
-        if self.meta is None:
-            return  # nothing can be placed before the meta (the caller asks for it)
+        if self.meta is None:  # nothing can be placed before the meta (the caller asks for it)
+            if stream != "particles":  # clouds are superseded anyway, and large
+                self.early.append((stream, payload, seq))
+            return
         m, rec = self.meta, self.rec
         if stream == "probes":
             entities.log_probes(rec, m, proto.decode_probes(payload), self.critical)

@@ -28,7 +28,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gateway.inputs import confine_paths, write_uploads
 from gateway.launcher import LocalLauncher
-from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after
+from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after, resume_refusal
 from gateway.store import Job, JobStore
 from solver.argtypes import size
 from solver.case import CaseError, build_case
@@ -159,7 +159,8 @@ def public(job: Job, viewer_url: str = "") -> JobPublic:
     return JobPublic(jobID=job.id, status=job.state, case=job.case_name, ranks=job.ranks, message=job.reason,
                      created_ns=job.created_ns, updated_ns=job.updated_ns, progress=progress, last_checkpoint=last_ck,
                      impacts=n_imp, worst_peak_bar_ship=worst, links=links,
-                     actions=[a for a in ACTIONS if TABLE[job.state][a] is not None])
+                     actions=[a for a in ACTIONS if TABLE[job.state][a] is not None
+                              and not (job.state is JobState.FAILED and resume_refusal(Path(job.out_dir), verify=False))])
 
 
 # OpenAPI links from a submitted job to what can be done with it (clients and schemathesis' stateful phase follow them)
@@ -307,6 +308,13 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                 target = after(job.state, action)
             except Conflict as err:
                 raise HTTPException(409, {"detail": str(err), "status": job.state.value}) from None
+            if job.state is JobState.FAILED:  # resume: only what a checkpoint can carry on
+                why = resume_refusal(Path(job.out_dir))
+                if why is not None:
+                    raise HTTPException(409, {"detail": f"cannot resume this failed job: {why}",
+                                              "status": job.state.value})
+                store.update(job_id, state=target, resume=True, reason=None)
+                return public(find(job_id), s.viewer_url)
             if job.state in (JobState.RUNNING, JobState.PAUSING):
                 launcher.command_job(job, "pause" if action == "pause" else "stop")
                 if action == "pause":

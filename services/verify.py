@@ -52,6 +52,9 @@ class VerifyReport:
     missing_steps: np.ndarray
     mismatch: str | None = None  # against probes.h5, when asked
     conflicts: list = field(default_factory=list)  # [topic#epoch, seq, digest recorded, digest other] (index.json)
+    torn: list = field(default_factory=list)  # (file, messages the recorder wrote, messages read back)
+    lost_tail: list = field(default_factory=list)  # (topic, epoch, first, last): recorded per the index, not in the files
+    final: dict | None = None  # the run's run.json (next to --against), when it has ended
 
     @property
     def snapshots_missing(self) -> int:
@@ -71,7 +74,8 @@ class VerifyReport:
             return not s.tracker.missing()
 
         return (all(clean(s) for s in self.streams.values()) and self.rows.duplicates == 0
-                and len(self.missing_steps) == 0 and self.mismatch is None and not self.conflicts)
+                and len(self.missing_steps) == 0 and self.mismatch is None and not self.conflicts
+                and not self.torn and not self.lost_tail)
 
 
 def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None,
@@ -135,6 +139,11 @@ def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     meta = read_meta(paths)
     # sampled steps: every probe_every-th up to the last one recorded, or up to where the run
     # ended when the recording has its final status (a completed run also samples its last step)
+    # ... or up to where run.json (next to --against) says the run ended: a recording cut short
+    # (a torn segment, a lost tail) is then measured against the whole run, not against itself
+    final = _final_run(against)
+    if final is not None:
+        ends.append((int(final["steps"]), final["state"]))
     last = max([int(rows.step[-1])] if len(rows.step) else [-1])
     if ends:
         last = max(last, max(s for s, _ in ends))
@@ -142,24 +151,79 @@ def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     if ends and ends[-1][1] == "completed":
         expected = np.union1d(expected, [ends[-1][0]])
     missing = np.setdiff1d(expected, rows.step)
-    rep = VerifyReport(files, streams, rows, missing, conflicts=recorded_conflicts(paths))
+    rep = VerifyReport(files, streams, rows, missing, conflicts=recorded_conflicts(paths), final=final)
+    rep.torn, rep.lost_tail = against_index(paths, files, streams)
     if against is not None:
         rep.mismatch = compare_with_probes_h5(rows, against)
     return rep
 
 
-def recorded_conflicts(paths: list[Path]) -> list:
-    """The conflicts the recorder listed in the index of the job directories given."""
-    out = []
+def _final_run(against: Path | None) -> dict | None:
+    if against is None:
+        return None
+    try:
+        run = json.loads((Path(against).parent / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(run, dict) or run.get("state") in (None, "running") or not isinstance(run.get("steps"), int):
+        return None
+    return run
+
+
+def _index_entries(paths: list[Path]) -> dict[Path, list]:
+    out = {}
     for d in {p if p.is_dir() else p.parent for p in map(Path, paths)}:
-        idx = d / "index.json"
         try:
-            entries = json.loads(idx.read_text())["segments"] if idx.exists() else []
+            entries = json.loads((d / "index.json").read_text())["segments"]
         except (OSError, ValueError, KeyError, TypeError):
             continue
-        for e in entries:
-            out += e.get("conflicts", []) if isinstance(e, dict) else []
+        out[d] = [e for e in entries if isinstance(e, dict)]
     return out
+
+
+def against_index(paths: list[Path], files: list[FileReport], streams: dict) -> tuple[list, list]:
+    """What the recorder's index says it wrote and the files no longer hold: segments with
+    fewer messages than were written (cut, truncated, deleted), an unfinished segment no
+    index accounts for, and per stream the sequence numbers beyond the last one read back
+    (a lost tail). A segment the index lists as ``open`` is being written: not judged."""
+    torn, tail = [], []
+    index = _index_entries(paths)
+    by_name = {e.get("file"): (d, e) for d, entries in index.items() for e in entries}
+    for f in files:
+        d, e = by_name.get(Path(f.path).name, (None, None))
+        wrote = e.get("messages") if e is not None and isinstance(e.get("messages"), int) else None
+        state = e.get("state") if e is not None else None
+        if state == "open":
+            continue
+        if (wrote is not None and f.messages < wrote) or (not f.complete and state != "salvaged"):
+            torn.append((str(f.path), wrote, f.messages))
+    given_dirs = {Path(p) for p in paths if Path(p).is_dir()}
+    read = {Path(f.path).name for f in files}
+    for d, entries in index.items():
+        if d not in given_dirs:
+            continue
+        for e in entries:
+            if e.get("state") in ("closed", "salvaged") and e.get("file") not in read and isinstance(e.get("messages"), int):
+                torn.append((str(d / e["file"]), e["messages"], 0))
+        closed = [e for e in entries if e.get("state") == "closed" and isinstance(e.get("trackers"), dict)]
+        if not closed:
+            continue
+        for tkey, st in closed[-1]["trackers"].items():
+            topic, _, epoch = tkey.rpartition("#")
+            last = st.get("last") if isinstance(st, dict) else None
+            if "/particles/" in topic or topic.endswith("/meta") or not isinstance(last, int) \
+                    or not epoch.lstrip("-").isdigit():  # meta: each segment holds the one current at its opening
+                continue
+            sr = streams.get((topic, int(epoch)))
+            have = sr.tracker.last if sr is not None and sr.tracker.last is not None else -1
+            if have < last:
+                tail.append((topic, int(epoch), have + 1, last))
+    return torn, tail
+
+
+def recorded_conflicts(paths: list[Path]) -> list:
+    """The conflicts the recorder listed in the index of the job directories given."""
+    return [c for entries in _index_entries(paths).values() for e in entries for c in e.get("conflicts", [])]
 
 
 def compare_with_probes_h5(rows: Rows, path: Path) -> str | None:
@@ -196,6 +260,17 @@ def format_report(rep: VerifyReport) -> str:
                      f"(the run's snapshots/ directory has them)")
     if rep.mismatch is not None:
         lines.append(f"MISMATCH: {rep.mismatch}")
+    for path, wrote, got in rep.torn:
+        if wrote is None:
+            lines.append(f"TORN: {path}: unfinished, {got} messages salvaged; no index.json says what is missing "
+                         f"(verify the job directory, or add --against <run>/probes.h5)")
+        else:
+            lines.append(f"TORN: {path}: the recorder wrote {wrote} messages, {got} salvaged, {wrote - got} missing")
+    for topic, epoch, a, b in rep.lost_tail[:10]:
+        lines.append(f"LOST: {topic} epoch {epoch} seq {a}..{b} ({b - a + 1} messages): recorded per index.json, "
+                     f"not in the files")
+    if rep.final is not None:
+        lines.append(f"against run.json: the run ended {rep.final['state']} at step {rep.final['steps']}")
     for tkey, seq, first, other in rep.conflicts[:10]:
         lines.append(f"CONFLICT: {tkey.replace('#', ' epoch ')} seq {seq} arrived twice with different content "
                      f"({first[:12]} recorded, {other[:12]} kept in conflicts/)")

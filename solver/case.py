@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import math
 from pathlib import Path
 from typing import Annotated, Literal, Union, get_args
@@ -286,9 +287,50 @@ class Case(_Model):
     def resolved_dict(self) -> dict:
         return self.model_dump(mode="json")
 
+    def input_files(self) -> dict[str, str]:
+        """The files the run reads while it runs, by field path (a probe layout is read at
+        validation and is in the resolved case already)."""
+        m = self.motion
+        if isinstance(m, FileMotion):
+            return {"motion.path": m.path}
+        if isinstance(m, SeaStateMotion) and m.rao_table is not None:
+            return {"motion.rao_table": m.rao_table}
+        return {}
+
+    def input_digests(self) -> dict[str, dict]:
+        """{field: {"path", "sha256"}} of ``input_files``; CaseError naming the field when one
+        cannot be read."""
+        return {f: {"path": p, "sha256": file_digest(p, f)} for f, p in self.input_files().items()}
+
     def case_hash(self) -> str:
+        """The resolved case and the content of every file it reads (format ``CASE_HASH_VERSION``;
+        version 1, before issue 15, was the resolved case alone)."""
         blob = json.dumps(self.resolved_dict(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        h = hashlib.sha256(blob.encode())
+        for f, d in sorted(self.input_digests().items()):
+            h.update(f"\n{f}={d['sha256']}".encode())
+        return h.hexdigest()[:16]
+
+
+#: 2: the case hash covers the content of the input files (motion history, RAO table)
+CASE_HASH_VERSION = 2
+_DIGESTS: dict[tuple, str] = {}
+
+
+def file_digest(path: str, field: str) -> str:
+    """sha256 of a file's bytes, cached by (path, size, mtime)."""
+    try:
+        st = os.stat(path)
+        k = (path, st.st_size, st.st_mtime_ns)
+        if k not in _DIGESTS:
+            h = hashlib.sha256()
+            with open(path, "rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    h.update(chunk)
+            _DIGESTS[k] = h.hexdigest()
+        return _DIGESTS[k]
+    except OSError as err:
+        raise CaseError(f"{field}: cannot read {path}: {err.strerror or err}") from None
 
 
 def tank_vertices(tank) -> list[tuple[float, float]]:

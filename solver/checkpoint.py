@@ -35,6 +35,7 @@ class Checkpoint:
     runner: dict  # loop state: umax, maxima, counters, next snapshot (JSON-able)
     case: dict  # the resolved case the run was started with
     path: Path | None = None
+    inputs: dict | None = None  # Case.input_digests() at the run's start; None in checkpoints made before them
 
 
 def _digest(arrays: dict, scalars: dict) -> str:
@@ -53,6 +54,8 @@ def write(directory: Path, ck: Checkpoint, keep: int = 3) -> Path:
     path = directory / f"ckpt_{ck.step:010d}.h5"
     tmp = directory / f".ckpt_{ck.step:010d}.h5.tmp"
     scalars = {"step": ck.step, "time": ck.time, "epoch": ck.epoch, "runner": ck.runner, "case": ck.case}
+    if ck.inputs is not None:
+        scalars["inputs"] = ck.inputs
     with h5py.File(tmp, "w") as f:
         for name in ARRAYS:
             f.create_dataset(name, data=ck.arrays[name])
@@ -93,7 +96,8 @@ def read(path: Path) -> Checkpoint:
         raise CheckpointError(f"{path.name}: unreadable or truncated ({err})") from None
     if _digest(arrays, scalars) != digest:
         raise CheckpointError(f"{path.name}: checksum mismatch (corrupt)")
-    return Checkpoint(scalars["step"], scalars["time"], scalars["epoch"], arrays, scalars["runner"], scalars["case"], path)
+    return Checkpoint(scalars["step"], scalars["time"], scalars["epoch"], arrays, scalars["runner"], scalars["case"], path,
+                      scalars.get("inputs"))
 
 
 def newest_valid(directory: Path, log=print) -> Checkpoint:

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from solver import __version__, checkpoint, compressibility, physics, signals
-from solver.case import Case, CaseError, build_case
+from solver.case import CASE_HASH_VERSION, Case, CaseError, build_case
 from solver.initial import Particles
 from solver.library import apply_overrides
 from solver.scaling import Froude
@@ -105,6 +105,7 @@ class Runner:
     def __init__(self, case: Case, sinks: list[Sink], *, progress: bool = True, checkpoint_dir: Path | None = None,
                  control: Control | None = None, resume: checkpoint.Checkpoint | None = None, comm=None):
         self.case = case
+        self.inputs = case.input_digests()  # what a resume must find unchanged (check_inputs_unchanged)
         self.sinks = sinks
         self.comm = comm  # an mpi4py communicator of more than one rank, or None
         self.root = comm is None or comm.rank == 0
@@ -117,6 +118,7 @@ class Runner:
         self._last_snapshot = -1  # step of the latest snapshot (the final one may coincide)
         self.last = None  # latest Diagnostics
         self.last_checkpoint: int | None = None
+        self.failure: str | None = None  # "diverged": what a failed run.json says so a resume is not offered
         if resume is None:
             self.sim = self._simulation(case)
             self.epoch = 0
@@ -213,7 +215,8 @@ class Runner:
         self.last_checkpoint = s.step
         if arrays is None:
             return
-        ck = checkpoint.Checkpoint(s.step, s.t, self.epoch, arrays, dict(self.loop), self.case.resolved_dict())
+        ck = checkpoint.Checkpoint(s.step, s.t, self.epoch, arrays, dict(self.loop), self.case.resolved_dict(),
+                                   inputs=self.inputs)
         checkpoint.write(self.checkpoint_dir, ck, keep=self.case.output.checkpoint_keep)
 
     def status(self, state: RunState, wall: float, steps_done: int) -> Status:
@@ -293,6 +296,7 @@ class Runner:
                     self.progress.update(st)
         except Diverged as err:
             state, reason = RunState.FAILED, str(err)
+            self.failure = "diverged"
         wall = time.perf_counter() - t_start
         if self.comm is not None:
             wall = self.comm.allreduce(wall, op=_mpi_max())
@@ -318,6 +322,8 @@ class Runner:
         return {
             "case": c.name,
             "case_hash": c.case_hash(),
+            "case_hash_version": CASE_HASH_VERSION,
+            **({"failure": self.failure} if self.failure else {}),
             "code_version": __version__,
             "dims": c.dims,
             "particles": st.particles,
@@ -383,7 +389,8 @@ def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, pr
                     resume=resume, comm=comm)
     if root:
         out.mkdir(parents=True, exist_ok=True)
-        write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "state": RunState.RUNNING.value,
+        write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "case_hash_version": CASE_HASH_VERSION,
+                             "state": RunState.RUNNING.value,
                              "dims": case.dims, "epoch": runner.epoch})
     summary = runner.run()
     if root:
@@ -406,6 +413,23 @@ def checkpoint_case(stored: dict) -> dict:
     return case
 
 
+def check_inputs_unchanged(case, ck: checkpoint.Checkpoint, log=print) -> None:
+    """A resume reads the input files the run started with, or is refused naming the one that
+    changed; a checkpoint from before input hashing resumes with a warning."""
+    now = case.input_digests()
+    if ck.inputs is None:
+        if now:
+            log(f"warning: {ck.path.name if ck.path else 'the checkpoint'} was written before input files were part "
+                f"of the case hash (version 1): cannot check that {', '.join(now)} did not change since the run started")
+        return
+    for field, then in sorted(ck.inputs.items()):
+        cur = now.get(field)
+        if cur is None or cur["sha256"] != then["sha256"]:
+            raise CaseError(f"{field}: {then['path']} changed since the run started (sha256 {then['sha256'][:12]} then, "
+                            f"{cur['sha256'][:12] if cur else 'absent'} now): a resume must read the inputs the run "
+                            f"started with; restore the file or start a new run")
+
+
 def resume_run(out: Path, overrides: list[str], *, progress: bool = True, control: Control | None = None,
                log=print, comm=None, extra_sinks: list[Sink] | None = None) -> dict:
     """Continue the run in ``out`` from its newest valid checkpoint."""
@@ -414,6 +438,7 @@ def resume_run(out: Path, overrides: list[str], *, progress: bool = True, contro
         raise CaseError(f"--set {bad[0]}: a resumed run can only change time.t_end and output.*")
     ck = checkpoint.newest_valid(out / "checkpoints", log=log)
     case = build_case(apply_overrides(checkpoint_case(ck.case), overrides))
+    check_inputs_unchanged(case, ck, log if comm is None or comm.rank == 0 else (lambda *_a, **_k: None))
     if comm is None or comm.rank == 0:
         log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
     return run_case(case, out, progress=progress, control=control, resume=ck, comm=comm, extra_sinks=extra_sinks)

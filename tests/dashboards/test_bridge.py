@@ -5,6 +5,7 @@ blueprint file loads; `slosh mcap to-rrd` writes the same entities from a record
 from __future__ import annotations
 
 import sqlite3
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -35,14 +36,26 @@ def test_live_bridge_writes_every_entity(stack, tmp_path):
                          "--rrd", str(tmp_path / "rrd"), "--memory-limit", "64MiB", name="viewer")
     viewer.wait_for("slosh viewer: slosh/view")
     sink = ZenohSink(StreamOptions(job="view", connect=[stack.endpoint], creds=stack.creds("solver"),
-                                   out_dir=str(tmp_path / "run"), job_key=stack.job_key("view")))
+                                   out_dir=str(tmp_path / "run"), job_key=stack.job_key("view"), linger=30.0))
     sink.connect()
-    snaps = synthetic.play([sink], N_STEPS, steps_per_s=10_000, snapshot_every=4)
+    played: dict = {}
+    player = threading.Thread(target=lambda: played.update(
+        snaps=synthetic.play([sink], N_STEPS, steps_per_s=10_000, snapshot_every=4)))
+    player.start()  # the sink lingers (meta queryable, caches) 30 s after the last step
     end = time.monotonic() + 60
     while not (tmp_path / "ana" / "view" / "stats.json").exists() and time.monotonic() < end:
         time.sleep(0.2)
     time.sleep(2.0)
     assert viewer.stop() == 0, viewer.text()
+    # a viewer restarted while the job is up backfills its impacts and statistics from the
+    # analytics' publisher caches (before, it showed only what came after its start)
+    late = stack.start("service", "viewer", "--job", "view", "--connect", stack.endpoint, "--port", str(free_port()),
+                       "--rrd", str(tmp_path / "rrd-late"), "--memory-limit", "64MiB", name="viewer-late")
+    late.wait_for("slosh viewer: slosh/view")
+    time.sleep(4.0)
+    assert late.stop() == 0, late.text()
+    player.join(60)
+    snaps = played["snaps"]
     con = sqlite3.connect(tmp_path / "ana" / "view" / "impacts.sqlite")
     n_impacts = con.execute("SELECT count(*) FROM impacts").fetchone()[0]
     con.close()
@@ -58,6 +71,9 @@ def test_live_bridge_writes_every_entity(stack, tmp_path):
         assert r[(path, True)] >= 1, path
     assert r[("/status", False)] >= 1 and r[("/world/tank", False)] >= 1
     assert "viewer: done, lag" in viewer.text()
+    late_rows = rows(tmp_path / "rrd-late" / "view.rrd")
+    assert late_rows[("/impacts/events", False)] == n_impacts, (late_rows, n_impacts)
+    assert late_rows[("/world/tank/geometry", True)] >= 1
 
 
 def test_blueprint_file_loads(stack, tmp_path):

@@ -3,6 +3,8 @@ every cell of the state x action table."""
 
 from __future__ import annotations
 
+import signal
+import sqlite3
 import json
 import os
 import subprocess
@@ -347,3 +349,35 @@ def test_an_hdf5_input_may_not_point_at_other_files(gateway, tmp_path):
                 "files": {f"{kind}.h5": base64.b64encode(path.read_bytes()).decode()}}
         code, out, _ = call(base, "POST", "/v1/jobs", body)
         assert code == 422 and "motion.path" in out["detail"] and "other files" in out["detail"], out
+
+
+def test_a_failed_job_resumes_from_its_checkpoint_unless_it_diverged(gateway):
+    """A job whose process died (kill -9 of its rank) fails, then resumes through the API from
+    its verified checkpoint to completion; a job that diverged is refused a resume (409)."""
+    base, data = gateway
+    body = {"case": "sloshing-2d", "overrides": ["resolution.H_over_dr=16", "time.t_end=2.0",
+                                                 "output.checkpoint_every=50"]}
+    jid = call(base, "POST", "/v1/jobs", body)[1]["jobID"]
+    wait_state(base, jid, {"running"})
+    end = time.monotonic() + 120
+    while not list((data / "jobs" / jid / "checkpoints").glob("ckpt_*.h5")) and time.monotonic() < end:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    with sqlite3.connect(data / "jobs.sqlite") as con:
+        pid = con.execute("SELECT pid FROM jobs WHERE id = ?", (jid,)).fetchone()[0]
+    os.killpg(pid, signal.SIGKILL)
+    j = wait_state(base, jid, {"failed", "completed"})
+    assert j["status"] == "failed" and "died" in j["message"] and "resume" in j["actions"], j
+    st, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
+    assert st == 200 and j["status"] == "queued", j
+    j = wait_state(base, jid, {"completed", "failed"})
+    assert j["status"] == "completed", j
+    run = json.loads((data / "jobs" / jid / "run.json").read_text())
+    assert run["state"] == "completed" and run["epoch"] >= 1
+    bad = {"case": "dam-break-2d", "overrides": ["limits.max_drho=0.02", "output.checkpoint_every=5"]}  # fails at step 40
+    jid = call(base, "POST", "/v1/jobs", bad)[1]["jobID"]
+    j = wait_state(base, jid, {"failed", "completed"})
+    assert j["status"] == "failed" and "resume" not in j["actions"], j
+    assert list((data / "jobs" / jid / "checkpoints").glob("ckpt_*.h5"))  # refused for the divergence, not for want of one
+    st, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
+    assert st == 409 and "diverged" in j["detail"]["detail"] and j["detail"]["status"] == "failed", j

@@ -105,7 +105,8 @@ def test_bad_files_clear_errors(stack, recording, tmp_path):
     torn = tmp_path / "torn-000000.mcap"
     torn.write_bytes(w.path.read_bytes()[: (first + second) // 2])
     r = stack.run("mcap", "verify", str(torn))
-    assert r.returncode in (0, 1) and "UNFINISHED, salvaged" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 1 and "UNFINISHED, salvaged" in r.stdout and "no index.json says what is missing" in r.stdout, (
+        r.stdout + r.stderr)
     r = stack.run("mcap", "export", str(job_dir), "--to", str(tmp_path / "p.txt"))
     assert r.returncode == 2 and ".h5 or .csv" in r.stderr
 
@@ -176,3 +177,27 @@ def test_pot_on_a_recording_equals_pot_on_probes_h5(stack, recording, tmp_path):
         (tmp_path / "b" / "impacts.csv").read_text().splitlines()[1:]
     r = stack.run("pot", str(out), "--probe", "nowhere")
     assert r.returncode == 2 and "no probe 'nowhere'" in r.stderr
+
+
+def test_verify_of_a_segment_cut_in_half_says_what_is_missing(stack, recording, tmp_path):
+    """A closed segment cut in half: verify says what was salvaged and what is missing, from
+    the recorder's index and against the run's end in run.json; never "exactly once"."""
+    import shutil
+
+    job_dir, out = recording
+    copy = tmp_path / "orig"
+    shutil.copytree(job_dir, copy)
+    seg = sorted(copy.glob("orig-*.mcap"))[0]
+    seg.write_bytes(seg.read_bytes()[: seg.stat().st_size // 2])
+    r = stack.run("mcap", "verify", str(copy))
+    assert r.returncode == 1 and "every sample exactly once" not in r.stdout, r.stdout + r.stderr
+    assert f"TORN: {seg}: the recorder wrote" in r.stdout and "salvaged" in r.stdout, r.stdout
+    assert "LOST: slosh/orig/probes epoch 0 seq" in r.stdout, r.stdout
+    r = stack.run("mcap", "verify", str(copy), "--against", str(out / "probes.h5"))
+    assert r.returncode == 1 and "against run.json: the run ended completed at step" in r.stdout, r.stdout
+    missing = int(r.stdout.split("missing steps: ")[1].split()[0])
+    assert missing > 0, r.stdout
+    r = stack.run("mcap", "verify", str(seg))  # the file alone: unfinished, and the index is beside it
+    assert r.returncode == 1 and "TORN:" in r.stdout, r.stdout
+    r = stack.run("mcap", "verify", str(job_dir), "--against", str(out / "probes.h5"))
+    assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout

@@ -175,3 +175,46 @@ def test_cold_numba_cache_gives_the_same_run(tmp_path, case, over):
         if name == "cold":
             assert any((tmp_path / "numba-cache").rglob("*.nbc")), "the run did not compile into the empty cache"
     assert_identical(got[0], got[1])
+
+
+def test_resume_refuses_a_changed_motion_file(tmp_path):
+    """Every input file a case reads is in its hash: a resume whose motion history changed
+    since the run started (a 10x sway) is refused naming the file; with the file restored it
+    resumes; a checkpoint written before input hashing resumes with a warning."""
+    from solver import checkpoint
+    from solver.case import build_case
+    from tests.solver.test_case_input import GOOD, MOTION_HEADER, write_case
+
+    t = np.arange(0.0, 1.0, 0.005)
+    rows = "".join(f"{x:.3f},0,{0.001 * np.sin(8 * x):.6f},0,0,0,0\n" for x in t)
+    case = write_case(tmp_path, GOOD, MOTION_HEADER + rows)
+    out = tmp_path / "out"
+    r = slosh("run", str(case), "--out", str(out), "--quiet", "--set", "output.checkpoint_every=5")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "run.json").read_text())["case_hash_version"] == 2
+    original = (tmp_path / "m.csv").read_text()
+    before = build_case(tomllib_load(case), base_dir=tmp_path).case_hash()
+    (tmp_path / "m.csv").write_text(MOTION_HEADER + "".join(
+        f"{x:.3f},0,{0.01 * np.sin(8 * x):.6f},0,0,0,0\n" for x in t))
+    assert build_case(tomllib_load(case), base_dir=tmp_path).case_hash() != before
+    r = slosh("resume", str(out), "--set", "time.t_end=0.02")
+    assert r.returncode == 2, r.stderr
+    assert "motion.path:" in r.stderr and "m.csv changed since the run started" in r.stderr, r.stderr
+    (tmp_path / "m.csv").write_text(original)
+    r = slosh("resume", str(out), "--quiet", "--set", "time.t_end=0.02")
+    assert r.returncode == 0, r.stderr
+    # a checkpoint from before: no input digests in it
+    ck = checkpoint.newest_valid(out / "checkpoints")
+    ck.inputs = None
+    for old in (out / "checkpoints").glob("ckpt_*.h5"):
+        old.unlink()
+    checkpoint.write(out / "checkpoints", ck)
+    r = slosh("resume", str(out), "--set", "time.t_end=0.03")
+    assert r.returncode == 0, r.stderr
+    assert "written before input files were part of the case hash" in r.stderr and "motion.path" in r.stderr
+
+
+def tomllib_load(path):
+    import tomllib
+
+    return tomllib.loads(path.read_text())

@@ -63,7 +63,7 @@ def test_divergence_stops_with_a_clear_message(tmp_path):
     assert r.returncode == 3
     assert "max |drho/rho|" in r.stderr and "limits.max_drho" in r.stderr
     run = json.loads((tmp_path / "run.json").read_text())
-    assert run["state"] == "failed" and "limits.max_drho" in run["reason"]
+    assert run["state"] == "failed" and "limits.max_drho" in run["reason"] and run["failure"] == "diverged"
     with h5py.File(tmp_path / "probes.h5") as f:  # what was computed is kept and readable
         assert f["step"].shape[0] >= 1
 
