@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 from gateway.states import FINAL
@@ -35,7 +36,11 @@ class LocalLauncher:
         self.procs: dict[str, subprocess.Popen] = {}
         self.lock = threading.Lock()
         self._session = None
-        self._control_seq = 0
+        # control messages follow the envelope's rule like every stream: seq from 0 per job,
+        # in an epoch of this gateway process (its start, s since 1970), so that a restarted
+        # gateway neither leaves a gap nor reuses a number
+        self._control_epoch = int(time.time()) & 0xFFFFFFFF
+        self._control_seq: dict[str, int] = {}
 
     @classmethod
     def from_settings(cls, store: JobStore, settings) -> "LocalLauncher":
@@ -92,9 +97,10 @@ class LocalLauncher:
 
         if self._session is None:
             self._session = open_session([self.connect], credentials("operator"))
-        self._control_seq += 1
+        seq = self._control_seq.get(job_id, 0)
         self._session.put(wire.key(job_id, "control"), wire.models.Control(command=command, by="gateway").encode(),
-                          attachment=Envelope.now(self._control_seq, 0).pack())
+                          attachment=Envelope.now(seq, self._control_epoch).pack())
+        self._control_seq[job_id] = seq + 1
 
     def started(self, job: Job) -> bool:
         """Whether a job the store has queued is in fact running (never here: start() records it)."""

@@ -20,6 +20,7 @@ import pytest
 
 from dashboards.service import _die_with_parent as die_with_parent
 from gateway.states import ACTIONS, TABLE, Conflict, after
+from services import verify
 from solver.states import JobState
 from tests.services.conftest import free_port
 
@@ -244,6 +245,7 @@ def test_pause_through_zenoh_control(stack, tmp_path):
     """With a router, pause is the control message sent with the operator's identity."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
+    stack.recorder(tmp_path / "rec")
     g = start_gateway(tmp_path, port, env=stack.env, connect=stack.endpoint)
     try:
         jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
@@ -259,6 +261,11 @@ def test_pause_through_zenoh_control(stack, tmp_path):
         assert oct(key.stat().st_mode & 0o777) == "0o600"
         assert bytes.fromhex(key.read_text().strip()) == stack.job_key(jid)
         assert "no job key" not in log
+        # the control message is recorded like any stream: seq from 0 for the job, no gap
+        time.sleep(2.0)
+        control = [(t, e, r.tracker) for (t, e), r in verify.verify([tmp_path / "rec" / jid]).streams.items()
+                   if t.endswith("/control")]
+        assert len(control) == 1 and control[0][2].first == 0 and not control[0][2].missing(), control
     finally:
         g.terminate()
         g.wait(30)

@@ -120,15 +120,19 @@ def rank_pids(out_dir: str) -> list[int]:
 
 
 def calibrate(name: str, ranks: int, overrides: list[str], tmp: Path) -> float:
-    """Simulated seconds per wall second of this job on this machine (a short run)."""
-    out = tmp / f"calib-{name}"
-    t0 = time.monotonic()
-    sets = [a for o in overrides for a in ("--set", o)]
-    r = subprocess.run([SLOSH, "run", name, *sets, "--set", "time.t_end=0.3", "--out", str(out), "--quiet",
-                        "--ranks", str(ranks), "--threads", "1"], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"calibration of {name} failed: {r.stderr}")
-    return 0.3 / (time.monotonic() - t0)
+    """Simulated seconds per wall second of this job alone on this machine: two short runs,
+    so that the start-up (imports, mpiexec, the first neighbour list) cancels out."""
+    walls = []
+    for t_end in (0.2, 0.6):
+        out = tmp / f"calib-{name}-{t_end}"
+        t0 = time.monotonic()
+        sets = [a for o in overrides for a in ("--set", o)]
+        r = subprocess.run([SLOSH, "run", name, *sets, "--set", f"time.t_end={t_end}", "--out", str(out), "--quiet",
+                            "--ranks", str(ranks), "--threads", "1"], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"calibration of {name} failed: {r.stderr}")
+        walls.append(time.monotonic() - t0)
+    return 0.4 / max(walls[1] - walls[0], 1e-3)
 
 
 def reference(name: str, ranks: int, overrides: list[str], t_end: float, out: Path) -> subprocess.Popen:
