@@ -7,7 +7,8 @@ What happens, in order:
 
 1. ``slosh up --foreground --data OUT/stack`` (its supervisor restarts a service that dies);
    the ports are the stack's defaults (7447, 8080, 9876, 9090), which must be free.
-2. Two jobs through the REST API: ``sloshing-2d`` on 2 ranks and ``lng-sw-2d-quick`` on 1,
+2. Two jobs through the REST API: ``sloshing-2d`` on 2 ranks and ``lng-sw-2d-quick`` on 1
+   (from the start of its record),
    their ``time.t_end`` sized from a short calibration run so that the jobs take about 40 %
    of the duration and their uninterrupted reference runs the rest.
 3. Until the fault window ends (the duration less the time the reference runs need), every
@@ -48,7 +49,8 @@ SLOSH = str(Path(sys.executable).parent / "slosh")
 BASE = "http://127.0.0.1:8080"
 SERVICES = ("recorder", "analytics", "viewer", "gateway")
 JOBS = [("sloshing-2d", 2, ["resolution.H_over_dr=20", "output.checkpoint_every=200", "output.snapshot_every=0.5"]),
-        ("lng-sw-2d-quick", 1, ["output.checkpoint_every=200", "output.snapshot_every=0.5"])]
+        # from the start of its sea-state record, so that a long t_end stays within the record
+        ("lng-sw-2d-quick", 1, ["motion.time_offset=0", "output.checkpoint_every=200", "output.snapshot_every=0.5"])]
 
 
 def log(msg: str) -> None:
@@ -90,9 +92,11 @@ def stack_pids(home: Path) -> dict[str, int]:
             cmd = (d / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if f"SLOSH_HOME={home}".encode() not in env or len(cmd) < 2 or not cmd[0].endswith(b"slosh"):
+        # a console script runs as `python .../bin/slosh ARGS`: the arguments follow the script
+        i = next((k for k, c in enumerate(cmd) if c.endswith(b"/slosh")), None)
+        if f"SLOSH_HOME={home}".encode() not in env or i is None:
             continue
-        args = [c.decode() for c in cmd[1:] if c]
+        args = [c.decode() for c in cmd[i + 1:] if c]
         if args[:1] == ["router"]:
             out["router"] = int(d.name)
         elif args[:1] == ["service"] and len(args) > 1:
@@ -228,10 +232,15 @@ def main() -> int:
                     log(f"resume {jid}: {st} {j.get('status', j)}")
                     del resume_at[jid]
             if not jobs[cancel_job]["cancelled"] and now >= cancel_at:
+                live = [jid for jid, j in states.items() if j["status"] not in ("completed", "failed", "cancelled")]
+                cancel_job = cancel_job if cancel_job in live else (rng.choice(live) if live else cancel_job)
                 st, j = api.call("POST", f"/v1/jobs/{cancel_job}/cancel")
                 log(f"cancel {cancel_job}: {st} {j.get('status', j)}")
                 jobs[cancel_job]["cancelled"] = st == 200
-                count("cancel")
+                if st == 200:
+                    count("cancel")
+                else:
+                    cancel_at = float("inf")  # nothing left to cancel
                 continue
             running = [jid for jid, j in states.items() if j["status"] == "running"]
             kind = rng.choice(["pause", "service", "service", "rank", "router"])
@@ -287,6 +296,10 @@ def main() -> int:
         ok = True
         for jid, j in jobs.items():
             run = home / "gateway" / "jobs" / jid
+            if not (run / "probes.h5").exists() or not (out / f"ref-{jid}" / "probes.h5").exists():
+                summary["checks"][jid] = {"error": "no probes.h5 (see the job's job.log)"}
+                ok = False
+                continue
             got, ref = probes(run / "probes.h5"), probes(out / f"ref-{jid}" / "probes.h5")
             n = len(got[0])
             same = all(np.array_equal(a, b[:n] if j["cancelled"] else b) for a, b in zip(got, ref))
