@@ -34,6 +34,7 @@ from solver.argtypes import size
 from solver.case import CaseError, build_case
 from solver.estimate import check_resources
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case, read_case_data
+from solver.motion import motion_from_case
 from solver.private import private_dir
 from solver.states import JobState
 
@@ -275,6 +276,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             data = confine_paths(apply_overrides(data, body.overrides), uploads=out / "inputs", shared=s.data / "inputs",
                                  base=base)
             case = build_case(data, base_dir=base)
+            motion_from_case(case)  # the motion's files and record are read (and refused) as the run would
             if s.launcher == "local":
                 check_resources(case, out, ranks=body.ranks)
             elif s.job_memory:

@@ -313,6 +313,10 @@ def test_inline_case_with_uploaded_motion_and_confined_paths(gateway):
         over = QUICK["overrides"] + (['motion={kind="file",path="/etc/hostname"}'] if c == "sloshing-2d" else [])
         code, body, _ = call(base, "POST", "/v1/jobs", {"case": c, "overrides": over, "files": files})
         assert code == 422 and field in json.dumps(body), (c if isinstance(c, str) else c.get("motion"), files, body)
+    # a run longer than its motion record is refused at submission, not when the launcher starts it
+    for c, over, field in ((ok, ["time.t_end=2.5"], "motion.path"), ("lng-sw-2d-quick", ["time.t_end=1e5"], "motion.record")):
+        code, body, _ = call(base, "POST", "/v1/jobs", {"case": c, "overrides": over})
+        assert code == 422 and field in json.dumps(body), (c if isinstance(c, str) else c["name"], body)
     for d in (data / "jobs").iterdir():  # a refused submission leaves nothing behind
         assert call(base, "GET", f"/v1/jobs/{d.name}", token=VIEW)[0] == 200, d
 
