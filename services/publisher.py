@@ -35,13 +35,15 @@ from pydantic import TypeAdapter
 
 from services import signing, wire
 from services.wire import models, proto
-from services.wire.envelope import Envelope
+from services.wire.envelope import MAX_MESSAGE_BYTES, Envelope
 from services.zsession import Credentials, open_session
 from solver.case import Tank, tank_vertices
 from solver.geometry import polygon_ccw
 from solver.sink import ProbeBatch, RunMeta, Snapshot, Status
 
 _HIGH = ("probes", "motion", "status", "log")
+#: points of a snapshot that fit in one wire message (with room for the protobuf framing)
+WIRE_POINTS = (MAX_MESSAGE_BYTES - 2**20) // proto.POINT_DTYPE.itemsize
 
 
 @dataclass
@@ -194,6 +196,7 @@ class ZenohSink:
     def _publish_snapshot(self, snap: Snapshot) -> None:
         n = len(snap.gid)
         k = max(1, -(-n // self.opts.max_points)) if self.opts.max_points else 1
+        k = max(k, -(-n // WIRE_POINTS))  # a larger message would be dropped at the router
         sel = slice(None, None, k)  # snapshots are sorted by particle id: every k-th particle
         speed = np.linalg.norm(snap.vel[sel], axis=1)
         payload = proto.encode_points(snap.time, snap.pos[sel], snap.pressure[sel], speed)

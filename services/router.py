@@ -28,6 +28,7 @@ from pathlib import Path
 import zenoh
 
 from services import signing
+from services.wire.envelope import MAX_MESSAGE_BYTES
 from services.wire.keys import ROOT, writable
 from services.zsession import (DEFAULT_ENDPOINT, ROLES, ServiceError, User, default_users_file, read_users,
                                stop_on_signals, upgrade_generated_users, write_default_users)
@@ -39,6 +40,7 @@ class RouterConfig:
     connect: list[str] = field(default_factory=list)  # other routers (multi-host)
     users_file: Path | None = None  # default $SLOSH_HOME/zenoh/users.txt, generated when missing
     auth: bool = True
+    max_message: int = MAX_MESSAGE_BYTES  # bytes; a larger message from any link is dropped here
 
 
 #: the job keys and, ``@adv`` being a verbatim chunk that ``**`` does not match, the keys of
@@ -88,7 +90,8 @@ def router_config_dict(cfg: RouterConfig) -> tuple[dict, list[str]]:
     """The Zenoh router configuration (also valid for ``zenohd -c``) and lines to print."""
     notes = []
     conf: dict = {"mode": "router", "listen": {"endpoints": cfg.listen}, "connect": {"endpoints": cfg.connect},
-                  "scouting": {"multicast": {"enabled": False}}}
+                  "scouting": {"multicast": {"enabled": False}},
+                  "transport": {"link": {"rx": {"max_message_size": cfg.max_message}}}}
     if not cfg.auth:
         notes.append("warning: authentication and access control are off: any client may command any job")
         return conf, notes
@@ -110,8 +113,8 @@ def router_config_dict(cfg: RouterConfig) -> tuple[dict, list[str]]:
     fd = os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write("".join(f"{u.name}:{u.password}\n" for u in users))
-    conf["transport"] = {"auth": {"usrpwd": {"user": routers[0].name, "password": routers[0].password,
-                                             "dictionary_file": str(dictionary)}}}
+    conf["transport"]["auth"] = {"usrpwd": {"user": routers[0].name, "password": routers[0].password,
+                                            "dictionary_file": str(dictionary)}}
     upstream = sorted({ep.split("/", 1)[0] for ep in cfg.connect})
     clash = [ep for ep in cfg.listen if ep.split("/", 1)[0] in upstream]
     if clash:

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import zenoh
 
+from services.wire.envelope import MAX_MESSAGE_BYTES
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ROLES = ("operator", "solver", "service", "viewer", "router")
 #: the single non-operator role before the split into solver / service / viewer (issue 15)
@@ -124,6 +126,7 @@ def client_config(connect: list[str] | None = None, creds: Credentials | None = 
     c.insert_json5("mode", '"client"')
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("connect/endpoints", json.dumps(connect or [DEFAULT_ENDPOINT]))
+    c.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
     if creds is not None:
         c.insert_json5("transport/auth/usrpwd", json.dumps({"user": creds.user, "password": creds.password}))
     return c

@@ -21,6 +21,11 @@ MAGIC = b"SLSH"
 SIZE = _FMT.size
 TAG_SIZE = 32
 MAX_SEQ = 2**32 - 1
+#: the largest Zenoh message any router or client of the system takes in
+#: (``transport/link/rx/max_message_size``; Zenoh's default is 1 GiB): a larger one is dropped
+#: at the first hop. It holds a probe batch of ``models.MAX_PROBES`` probes (256 steps of 8-byte
+#: pressures, 205 MB); the publisher decimates a snapshot that would not fit.
+MAX_MESSAGE_BYTES = 256 * 2**20
 
 
 class EnvelopeError(ValueError):

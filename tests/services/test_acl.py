@@ -14,9 +14,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from services.router import RouterConfig, acl, router_config_dict
+from services.router import RouterConfig, acl, router_config_dict, to_zenoh_config
+from services.wire.envelope import MAX_MESSAGE_BYTES
 from services.wire.keys import writable
-from services.zsession import ROLES, ServiceError, open_session, read_users, write_default_users
+from services.zsession import (ROLES, Credentials, ServiceError, client_config, open_session, read_users,
+                               write_default_users)
 from tests.services.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -164,3 +166,67 @@ def test_users_file_from_before_the_roles(tmp_path):
     hand.chmod(0o600)
     with pytest.raises(ServiceError, match=r"hand.txt:2: role member is gone"):
         router_config_dict(RouterConfig(users_file=hand))
+
+
+def test_a_message_beyond_the_size_bound_is_dropped_at_the_router(tmp_path, monkeypatch):
+    """Zenoh takes messages of up to 1 GiB by default: one authenticated client could make the
+    router (and every subscriber) buffer that much. The router and every client of the system
+    take at most MAX_MESSAGE_BYTES; here a router with a 1 MiB bound drops a 2 MiB put of a
+    solver and keeps delivering what fits, on the same session."""
+    monkeypatch.setenv("SLOSH_HOME", str(tmp_path))
+    users = tmp_path / "users.txt"
+    write_default_users(users)
+    creds = {u.role: Credentials(u.name, u.password) for u in read_users(users)}
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    conf, _ = router_config_dict(RouterConfig(listen=[ep], users_file=users, max_message=1 << 20))
+    assert conf["transport"]["link"]["rx"]["max_message_size"] == 1 << 20
+    assert json.loads(client_config().get_json("transport/link/rx/max_message_size")) == MAX_MESSAGE_BYTES
+    got = []
+    with zenoh.open(to_zenoh_config(conf)), open_session([ep], creds["viewer"]) as lis, \
+            open_session([ep], creds["solver"]) as sol:
+        sub = lis.declare_subscriber("slosh/j/probes", lambda s: got.append(len(s.payload.to_bytes())))
+        time.sleep(0.5)
+        for size in (1000, 2 << 20, 900_000, 1001):
+            sol.put("slosh/j/probes", b"x" * size)
+            time.sleep(0.3)
+        end = time.monotonic() + 5
+        while len(got) < 3 and time.monotonic() < end:
+            time.sleep(0.1)
+        time.sleep(0.5)
+        sub.undeclare()
+    assert got == [1000, 900_000, 1001]
+
+
+@pytest.mark.parametrize("name", ["router-head.json5", "router-compute.json5", "client.json5"])
+def test_deploy_configs_bound_the_message_size(name):
+    conf = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh" / name))
+    assert json.loads(conf.get_json("transport/link/rx/max_message_size")) == MAX_MESSAGE_BYTES
+
+
+def test_a_snapshot_beyond_the_bound_is_decimated_by_the_publisher(module_stack, tmp_path, monkeypatch):
+    """The solver's publisher sends every k-th particle of a snapshot that would not fit in
+    one message (here the bound stands at 100 points), and says so in ParticlesInfo."""
+    import services.publisher as publisher
+    from services.wire import models
+    from tests.services import synthetic
+
+    monkeypatch.setattr(publisher, "WIRE_POINTS", 100)
+    infos, clouds = [], []
+    with open_session([module_stack.endpoint], module_stack.creds("viewer")) as lis:
+        subs = [lis.declare_subscriber("slosh/dec/particles/0/info",
+                                       lambda s: infos.append(models.ParticlesInfo.decode(s.payload.to_bytes()))),
+                lis.declare_subscriber("slosh/dec/particles/0", lambda s: clouds.append(len(s.payload.to_bytes())))]
+        sink = publisher.ZenohSink(publisher.StreamOptions(job="dec", connect=[module_stack.endpoint],
+                                                           creds=module_stack.creds("solver"), out_dir=str(tmp_path),
+                                                           job_key=module_stack.job_key("dec"), linger=0.0))
+        sink.connect()
+        time.sleep(0.5)
+        synthetic.play([sink], 2048, snapshot_every=8, points=1000)
+        end = time.monotonic() + 5
+        while not (infos and clouds) and time.monotonic() < end:
+            time.sleep(0.1)
+        for s in subs:
+            s.undeclare()
+    assert infos and clouds, (infos, clouds)
+    assert (infos[0].particles, infos[0].decimation, infos[0].points) == (1000, 10, 100)
+    assert clouds[0] < 100 * 20 + 1000
