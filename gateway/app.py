@@ -9,7 +9,6 @@ cancel), from ``<data>/tokens.json`` (generated owner-only on first start and pr
 
 import hmac
 import json
-import os
 import re
 import secrets
 import shutil
@@ -35,7 +34,7 @@ from solver.case import CaseError, build_case
 from solver.estimate import check_resources
 from solver.library import apply_overrides, builtin_description, builtin_names, load_case, read_case_data
 from solver.motion import motion_from_case
-from solver.private import private_dir
+from solver.private import private_dir, write_private
 from solver.states import JobState
 
 
@@ -62,8 +61,13 @@ class Settings(BaseSettings):
     @field_validator("job_memory", mode="before")
     @classmethod
     def _size(cls, value):
+        """``64GiB`` (or a number of bytes); empty: no limit."""
+        if not isinstance(value, str):
+            return value
+        if not value.strip():
+            return None
         try:
-            return size(value) if isinstance(value, str) and value.strip() else (None if value == "" else value)
+            return size(value)
         except ArgumentTypeError as err:
             raise ValueError(str(err)) from None
 
@@ -76,9 +80,7 @@ def load_tokens(s: Settings, announce=print) -> dict[str, str]:
     if not path.exists():
         s.data.mkdir(parents=True, exist_ok=True)
         toks = {secrets.token_urlsafe(24): "operator", secrets.token_urlsafe(24): "viewer"}
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            json.dump(toks, f)
+        write_private(path, json.dumps(toks))
         announce(f"generated API tokens in {path} (owner-only): operator {next(iter(toks))}")
     return json.loads(path.read_text())
 

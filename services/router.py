@@ -19,7 +19,6 @@ forward what the first router let in.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import threading
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from services.wire.envelope import MAX_MESSAGE_BYTES
 from services.wire.keys import ROOT, writable
 from services.zsession import (DEFAULT_ENDPOINT, ROLES, ServiceError, User, default_users_file, read_users,
                                stop_on_signals, upgrade_generated_users, write_default_users)
+from solver.private import write_private
 
 
 @dataclass
@@ -110,9 +110,7 @@ def router_config_dict(cfg: RouterConfig) -> tuple[dict, list[str]]:
     if not routers:
         raise ServiceError(f"{path}: needs a user of role router (the router's own identity)")
     dictionary = path.with_name(path.stem + ".zenoh-dictionary")
-    fd = os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write("".join(f"{u.name}:{u.password}\n" for u in users))
+    write_private(dictionary, "".join(f"{u.name}:{u.password}\n" for u in users))
     conf["transport"]["auth"] = {"usrpwd": {"user": routers[0].name, "password": routers[0].password,
                                             "dictionary_file": str(dictionary)}}
     upstream = sorted({ep.split("/", 1)[0] for ep in cfg.connect})

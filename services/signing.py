@@ -34,8 +34,10 @@ import os
 import secrets
 from pathlib import Path
 
+from services.wire.envelope import SIZE, Envelope
 from services.wire.keys import LOG_WRITERS, STREAMS, ParsedKey
 from services.zsession import ServiceError, slosh_home
+from solver.private import write_private
 
 TAG_BYTES = 32
 _CONTEXT = b"slosh job key v1\0"
@@ -52,9 +54,7 @@ def ensure_master(path: Path | None = None) -> bool:
     if path.exists():
         return False
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(secrets.token_hex(32) + "\n")
+    write_private(path, secrets.token_hex(32) + "\n", exclusive=True)
     return True
 
 
@@ -88,9 +88,7 @@ def job_key(master: bytes, job: str) -> bytes:
 def write_job_key(out_dir: Path, job: str, master: bytes) -> Path:
     """The run directory's ``job.key`` (owner-only): what a launched solver signs with."""
     path = Path(out_dir) / JOB_KEY_FILE
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(job_key(master, job).hex() + "\n")
+    write_private(path, job_key(master, job).hex() + "\n")
     return path
 
 
@@ -175,7 +173,6 @@ class Gate:
 
     def admit(self, key_expr: str, pk: ParsedKey, att: bytes | None, payload: bytes):
         """The message's Envelope, or None when refused (EnvelopeError when malformed)."""
-        from services.wire.envelope import SIZE, Envelope
 
         env = Envelope.unpack(att)
         if self.verifier is None:

@@ -151,8 +151,9 @@ def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     if ends and ends[-1][1] == "completed":
         expected = np.union1d(expected, [ends[-1][0]])
     missing = np.setdiff1d(expected, rows.step)
-    rep = VerifyReport(files, streams, rows, missing, conflicts=recorded_conflicts(paths), final=final)
-    rep.torn, rep.lost_tail = against_index(paths, files, streams)
+    index = _index_entries(paths)
+    rep = VerifyReport(files, streams, rows, missing, conflicts=recorded_conflicts(index), final=final)
+    rep.torn, rep.lost_tail = against_index(index, {Path(p) for p in paths if Path(p).is_dir()}, files, streams)
     if against is not None:
         rep.mismatch = compare_with_probes_h5(rows, against)
     return rep
@@ -171,6 +172,7 @@ def _final_run(against: Path | None) -> dict | None:
 
 
 def _index_entries(paths: list[Path]) -> dict[Path, list]:
+    """The segment entries of the ``index.json`` of each directory of ``paths`` (or holding one)."""
     out = {}
     for d in {p if p.is_dir() else p.parent for p in map(Path, paths)}:
         try:
@@ -181,13 +183,14 @@ def _index_entries(paths: list[Path]) -> dict[Path, list]:
     return out
 
 
-def against_index(paths: list[Path], files: list[FileReport], streams: dict) -> tuple[list, list]:
+def against_index(index: dict[Path, list], given_dirs: set[Path], files: list[FileReport],
+                  streams: dict) -> tuple[list, list]:
     """What the recorder's index says it wrote and the files no longer hold: segments with
     fewer messages than were written (cut, truncated, deleted), an unfinished segment no
     index accounts for, and per stream the sequence numbers beyond the last one read back
-    (a lost tail). A segment the index lists as ``open`` is being written: not judged."""
+    (a lost tail). A segment the index lists as ``open`` is being written: not judged.
+    ``index``: ``_index_entries``; ``given_dirs``: the job directories verified whole."""
     torn, tail = [], []
-    index = _index_entries(paths)
     by_name = {e.get("file"): (d, e) for d, entries in index.items() for e in entries}
     for f in files:
         d, e = by_name.get(Path(f.path).name, (None, None))
@@ -197,7 +200,6 @@ def against_index(paths: list[Path], files: list[FileReport], streams: dict) -> 
             continue
         if (wrote is not None and f.messages < wrote) or (not f.complete and state != "salvaged"):
             torn.append((str(f.path), wrote, f.messages))
-    given_dirs = {Path(p) for p in paths if Path(p).is_dir()}
     read = {Path(f.path).name for f in files}
     for d, entries in index.items():
         if d not in given_dirs:
@@ -221,9 +223,9 @@ def against_index(paths: list[Path], files: list[FileReport], streams: dict) -> 
     return torn, tail
 
 
-def recorded_conflicts(paths: list[Path]) -> list:
-    """The conflicts the recorder listed in the index of the job directories given."""
-    return [c for entries in _index_entries(paths).values() for e in entries for c in e.get("conflicts", [])]
+def recorded_conflicts(index: dict[Path, list]) -> list:
+    """The conflicts the recorder listed in the indexes (``_index_entries``)."""
+    return [c for entries in index.values() for e in entries for c in e.get("conflicts", [])]
 
 
 def compare_with_probes_h5(rows: Rows, path: Path) -> str | None:

@@ -21,6 +21,7 @@ from pathlib import Path
 import zenoh
 
 from services.wire.envelope import MAX_MESSAGE_BYTES
+from solver.private import write_private
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ROLES = ("operator", "solver", "service", "viewer", "router")
@@ -97,9 +98,7 @@ def _write_users(path: Path, users: list[User]) -> None:
             "# data (slosh run --stream, slosh replay); service: impacts, stats (recorder, analytics);\n"
             "# viewer: reads only; router: router-to-router\n")
     text += "".join(f"{u.name}:{u.password}:{u.role}\n" for u in users)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
+    write_private(path, text)
 
 
 @dataclass(frozen=True)

@@ -302,12 +302,13 @@ class Case(_Model):
         cannot be read."""
         return {f: {"path": p, "sha256": file_digest(p, f)} for f, p in self.input_files().items()}
 
-    def case_hash(self) -> str:
+    def case_hash(self, digests: dict[str, dict] | None = None) -> str:
         """The resolved case and the content of every file it reads (format ``CASE_HASH_VERSION``;
-        version 1, before issue 15, was the resolved case alone)."""
+        version 1, before issue 15, was the resolved case alone). ``digests``: ``input_digests()``
+        taken already (a run hashes the inputs it read), else taken now."""
         blob = json.dumps(self.resolved_dict(), sort_keys=True, separators=(",", ":"))
         h = hashlib.sha256(blob.encode())
-        for f, d in sorted(self.input_digests().items()):
+        for f, d in sorted((self.input_digests() if digests is None else digests).items()):
             h.update(f"\n{f}={d['sha256']}".encode())
         return h.hexdigest()[:16]
 

@@ -79,10 +79,16 @@ def size_estimate(case: Case, ranks: int = 1) -> dict:
     neighbours = 4.0 / 3.0 * math.pi * support**3 if d == 3 else math.pi * support**2
     a, b = MEMORY_PER_PARTICLE
     memory = ranks * MEMORY_PER_PROCESS + fluid * (a + b * neighbours) + wall * MEMORY_PER_WALL_PARTICLE
+    probe_bytes, snaps = output_sizes(case)
+    disk = probe_bytes + snaps * fluid * SNAPSHOT_BYTES_PER_PARTICLE
+    return {"particles": fluid, "wall_particles": wall, "memory_bytes": memory, "disk_bytes": disk}
+
+
+def output_sizes(case: Case) -> tuple[int, int]:
+    """The bytes of ``probes.h5`` and the number of snapshot files (the first and last included)."""
     samples = case.n_steps // case.output.probe_every + 1
     snaps = (int(case.time.t_end / case.output.snapshot_every) if case.output.snapshot_every > 0 else 0) + 2
-    disk = samples * (16 + 8 * len(case.probes) + 48) + snaps * fluid * SNAPSHOT_BYTES_PER_PARTICLE
-    return {"particles": fluid, "wall_particles": wall, "memory_bytes": memory, "disk_bytes": disk}
+    return samples * (16 + 8 * len(case.probes) + 48), snaps
 
 
 def available_memory() -> int:
@@ -136,9 +142,7 @@ def estimate(case: Case, out: Path | None = None) -> dict:
         eff *= SHIFTING_COST[case.dims]
     steps = case.n_steps
     fr = Froude(case.output.report_scale)
-    samples = steps // case.output.probe_every + 1
-    probe_bytes = samples * (16 + 8 * len(case.probes) + 48)
-    snaps = (int(case.time.t_end / case.output.snapshot_every) if case.output.snapshot_every > 0 else 0) + 2
+    probe_bytes, snaps = output_sizes(case)
     return {
         "case": case.name, "dims": case.dims, "particles": n, "dt_s": case.dt, "dt_ship_ms": case.dt * fr.time * 1e3,
         "steps": steps, "cpu_efficiency_us": eff, "cpu_core_days": eff * 1e-6 * n * steps / 86400,

@@ -106,6 +106,7 @@ class Runner:
                  control: Control | None = None, resume: checkpoint.Checkpoint | None = None, comm=None):
         self.case = case
         self.inputs = case.input_digests()  # what a resume must find unchanged (check_inputs_unchanged)
+        self.case_hash = case.case_hash(self.inputs)  # of the inputs read now, in the meta and run.json
         self.sinks = sinks
         self.comm = comm  # an mpi4py communicator of more than one rank, or None
         self.root = comm is None or comm.rank == 0
@@ -165,7 +166,7 @@ class Runner:
         names = [p.name for p in c.probes]
         lim = compressibility.limits(c)
         n = int(self.sim.global_sum(self.sim.n))
-        return RunMeta(c.resolved_dict(), c.case_hash(), c.dims, n, self.sim.dt, names, self.sim.probe_pos,
+        return RunMeta(c.resolved_dict(), self.case_hash, c.dims, n, self.sim.dt, names, self.sim.probe_pos,
                        self.sim.probe_nrm, self.epoch,
                        {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap},
                        resume_step=self.start_step if self.epoch else None, probe_sizes=self.sim.probe_size)
@@ -321,7 +322,7 @@ class Runner:
         fr = Froude(c.output.report_scale)
         return {
             "case": c.name,
-            "case_hash": c.case_hash(),
+            "case_hash": self.case_hash,
             "case_hash_version": CASE_HASH_VERSION,
             **({"failure": self.failure} if self.failure else {}),
             "code_version": __version__,
@@ -389,7 +390,7 @@ def run_case(case: Case, out: Path, *, extra_sinks: list[Sink] | None = None, pr
                     resume=resume, comm=comm)
     if root:
         out.mkdir(parents=True, exist_ok=True)
-        write_run_json(out, {"case": case.name, "case_hash": case.case_hash(), "case_hash_version": CASE_HASH_VERSION,
+        write_run_json(out, {"case": case.name, "case_hash": runner.case_hash, "case_hash_version": CASE_HASH_VERSION,
                              "state": RunState.RUNNING.value,
                              "dims": case.dims, "epoch": runner.epoch})
     summary = runner.run()

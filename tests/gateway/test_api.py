@@ -147,6 +147,21 @@ def test_the_data_directory_is_owner_only(tmp_path):
         p.wait(30)
 
 
+def test_secrets_are_owner_only_even_over_a_wider_file(tmp_path):
+    """The one writer of keys, passwords and tokens (solver.private.write_private): 0600 also
+    when the file was there as 0644; the master key is never overwritten."""
+    from solver.private import write_private
+
+    f = tmp_path / "secret"
+    f.write_text("old")
+    os.chmod(f, 0o644)
+    write_private(f, "new")
+    assert (f.read_text(), os.stat(f).st_mode & 0o777) == ("new", 0o600)
+    with pytest.raises(FileExistsError):
+        write_private(f, "other", exclusive=True)
+    assert f.read_text() == "new"
+
+
 def test_slurm_submissions_beyond_the_job_memory_are_refused(tmp_path):
     """With the Slurm launcher the limit is the configured per-job memory, not this host's: a
     case that fits here but not in SLOSH_GATEWAY_JOB_MEMORY is refused with the estimate (nothing
