@@ -80,7 +80,12 @@ def test_recorder_killed_and_restarted_loses_nothing(stack, tmp_path):
     out = tmp_path / "run"
     solver = stack.start("run", *CASE, "--set", "time.t_end=2.0", "--out", str(out), "--quiet", "--threads", "1",
                          "--stream", "--job", "k9", "--connect", stack.endpoint, name="solver")
-    time.sleep(4.0)  # numba cache load, then about 2 s of streaming
+    # the kill lands mid-stream, however long the solver took to start on a loaded machine
+    end = time.monotonic() + 120
+    while not any(f.stat().st_size > 4096 for f in (rec_dir / "k9").glob("*.mcap")) and time.monotonic() < end:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    assert solver.popen.poll() is None, "the run ended before the recorder was killed: " + solver.text()
     first.popen.send_signal(signal.SIGKILL)
     first.popen.wait()
     time.sleep(3.0)  # the solver goes on publishing into the void
