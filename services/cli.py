@@ -14,6 +14,7 @@ if __name__ == "__main__" or Path(sys.argv[0]).name == "slosh":  # the program, 
     from solver import signals
 
     signals.hold()  # a pause or stop sent while the rest imports is kept for the run
+    signals.track_local_rank()  # a rank under gforker: its pid and exit mark for the relauncher
 
 import argparse
 import re

@@ -114,23 +114,34 @@ def mpi_comm():
 
 
 def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
-    """Re-run this command as ``ranks`` MPI ranks with the mpiexec of this environment."""
-    here = Path(sys.executable).parent / "mpiexec"
-    mpiexec = str(here) if here.exists() else shutil.which("mpiexec")
+    """Re-run this command as ``ranks`` MPI ranks with the mpiexec of this environment.
+
+    On this host alone (no Slurm allocation) the ranks listen on loopback only: their UCX
+    listeners (by default on the external address) through ``UCX_NET_DEVICES=lo``, and the
+    process manager is MPICH's gforker, which opens no port (hydra's PMI port listens on every
+    address and has no option to bind). gforker forwards neither SIGUSR1 nor SIGUSR2 and exits 0
+    when a rank is killed, so this process signals the ranks itself and checks their exit
+    marks (``solver.signals.track_local_rank``). In a Slurm allocation the ranks span nodes:
+    hydra starts them and the cluster's set-up decides the interfaces."""
+    env = dict(os.environ)
+    local = "SLURM_JOB_ID" not in env
+    bindir = Path(sys.executable).parent
+    names = (["mpiexec.gforker"] if local else []) + ["mpiexec"]
+    found = [str(bindir / n) if (bindir / n).exists() else shutil.which(n) for n in names]
+    mpiexec = next((m for m in found if m), None)
     if mpiexec is None:
         print("error: --ranks: no mpiexec found (the mpich wheel provides one in the environment)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    forker = Path(mpiexec).name == "mpiexec.gforker"
     argv = _strip_ranks(sys.argv[1:])
-    env = dict(os.environ)
     env.setdefault("NUMBA_NUM_THREADS", str(threads or max(1, (os.cpu_count() or 1) // ranks)))
-    if "SLURM_JOB_ID" not in env:
-        # ranks on this host only: their UCX listeners on loopback (by default on the external
-        # address); inside a Slurm allocation they span nodes and the cluster's set-up decides.
-        # Hydra's own PMI port (mpiexec) still listens on every address: it has no option to bind.
+    if local:
         env.setdefault("UCX_NET_DEVICES", "lo")
     cmd = [mpiexec, "-n", str(ranks), sys.executable, "-m", "services.cli", *argv]
     with tempfile.TemporaryDirectory(prefix="slosh-ranks-") as tmp:
         ready = env[signals.READY_ENV] = str(Path(tmp) / "ready")
+        if forker:
+            env[signals.LOCAL_RANKS_ENV] = tmp
         later: list[int] = []
         child = None
         since = time.monotonic()
@@ -138,11 +149,21 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
         def listening() -> bool:  # rank 0 says so after a barrier; never wait for it forever
             return signals.ready(ready) or time.monotonic() - since > signals.READY_TIMEOUT
 
-        def forward(s, _frame):  # pause, checkpoint, stop: mpiexec forwards them to the ranks, once they listen
+        def send(s) -> None:  # hydra forwards to the ranks; under gforker they are signalled here
+            if not forker:
+                child.send_signal(s)
+                return
+            for pid in signals.local_rank_pids(tmp):
+                try:
+                    os.kill(pid, s)
+                except ProcessLookupError:
+                    pass
+
+        def forward(s, _frame):  # pause, checkpoint, stop: to the ranks, once they listen
             if child is None or later or not listening():
                 later.append(s)
             else:
-                child.send_signal(s)
+                send(s)
 
         for sig in signals.KEPT:  # from here on nothing is lost: forward() keeps what comes early
             signal.signal(sig, forward)
@@ -152,11 +173,18 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
         child = subprocess.Popen(cmd, env=env)
         while True:
             try:
-                return child.wait(timeout=0.2)
+                code = child.wait(timeout=0.2)
+                break
             except subprocess.TimeoutExpired:
                 if later and listening():
                     while later:
-                        child.send_signal(later.pop(0))
+                        send(later.pop(0))
+        dead = signals.ranks_without_exit(tmp, ranks) if forker and code == 0 else []
+        if dead:
+            print(f"error: rank(s) {', '.join(map(str, dead))} of {ranks} ended without exiting (killed by a "
+                  "signal); the run did not finish", file=sys.stderr)
+            return 1
+        return code
 
 
 def _strip_ranks(argv: list[str]) -> list[str]:

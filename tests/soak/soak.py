@@ -119,8 +119,9 @@ def rank_pids(out_dir: str) -> list[int]:
             continue
         procs[int(d.name)] = (cmd, ppid)
     mine = {p: c for p, (c, _) in procs.items() if out_dir in c and "mpiexec" not in c and "hydra" not in c}
-    under_hydra = [p for p in mine if "hydra_pmi_proxy" in procs.get(procs[p][1], ("", 0))[0]]
-    return under_hydra or list(mine)
+    # ranks are children of mpiexec.gforker (local runs) or of hydra's proxy (in Slurm)
+    ranks = [p for p in mine if any(m in procs.get(procs[p][1], ("", 0))[0] for m in ("hydra_pmi_proxy", "mpiexec"))]
+    return ranks or list(mine)
 
 
 def calibrate(name: str, ranks: int, overrides: list[str], tmp: Path) -> float:

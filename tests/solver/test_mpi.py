@@ -151,9 +151,9 @@ def _listening() -> dict[str, str]:
 
 
 def test_local_ranks_listen_on_loopback_only(tmp_path):
-    """The ranks of a local `slosh run --ranks 2` (this host only) listen on 127.0.0.1: before,
-    their UCX listeners were on the machine's external address. Hydra's own PMI port (mpiexec's
-    socket, which the ranks inherit) is the known exception: hydra has no option to bind it."""
+    """Nothing of a local `slosh run --ranks 2` (this host only) listens beyond 127.0.0.1: the
+    ranks' UCX listeners were on the machine's external address, and hydra's PMI port (mpiexec)
+    on every address; local runs use gforker, which opens none."""
     exe = os.path.join(os.path.dirname(sys.executable), "slosh")
     env = {k: v for k, v in os.environ.items() if k not in ("SLURM_JOB_ID", "UCX_NET_DEVICES")}
     out = tmp_path / "o"
@@ -164,7 +164,7 @@ def test_local_ranks_listen_on_loopback_only(tmp_path):
         while not (out / "probes.h5").exists():
             assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
             time.sleep(0.1)
-        ranks, mpiexec = set(), set()
+        ranks, mpiexec = set(), []
         for pid in filter(str.isdigit, os.listdir("/proc")):
             try:
                 cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
@@ -172,17 +172,17 @@ def test_local_ranks_listen_on_loopback_only(tmp_path):
                 continue
             if str(out).encode() not in cmd:
                 continue
-            if cmd[0].endswith(b"mpiexec"):
-                mpiexec |= _sockets(int(pid))
+            if os.path.basename(cmd[0]).startswith(b"mpiexec"):
+                mpiexec.append(int(pid))
             elif b"services.cli" in cmd:
                 ranks.add(int(pid))
         assert len(ranks) == 2 and mpiexec, (ranks, mpiexec)
         listening = _listening()
-        mine = {i: listening[i] for pid in ranks for i in _sockets(pid) if i in listening}
+        mine = {i: listening[i] for pid in ranks | set(mpiexec) for i in _sockets(pid) if i in listening}
         loopback = {i for i, a in mine.items() if a in ("127.0.0.1", "0" * 31 + "1")}
         assert loopback, f"no loopback listener in the ranks: the check saw nothing ({mine})"
-        beyond = {a for i, a in mine.items() if i not in loopback and i not in mpiexec}
-        assert not beyond, f"the ranks listen on {beyond}"
+        beyond = {a for i, a in mine.items() if i not in loopback}
+        assert not beyond, f"the ranks or mpiexec listen on {beyond}"
     finally:
         proc.communicate(timeout=300)
     assert proc.returncode == 0
