@@ -150,6 +150,10 @@ def relaunch_under_mpiexec(ranks: int, threads: int | None) -> int:
             return signals.ready(ready) or time.monotonic() - since > signals.READY_TIMEOUT
 
         def send(s) -> None:  # hydra forwards to the ranks; under gforker they are signalled here
+            if not forker and s == signal.SIGUSR2:  # hydra dies of it, and its ranks with it
+                print("warning: SIGUSR2 (checkpoint) is not forwarded through hydra; the run goes on (SIGUSR1 "
+                      "checkpoints and pauses, the Zenoh control message checkpoints)", file=sys.stderr)
+                return
             if not forker:
                 child.send_signal(s)
                 return

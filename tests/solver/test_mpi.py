@@ -125,6 +125,28 @@ def test_pause_two_ranks_through_mpiexec_then_resume(tmp_path):
         assert np.array_equal(a, b)
 
 
+
+def test_checkpoint_signal_reaches_two_local_ranks(tmp_path):
+    """SIGUSR2 (checkpoint now, go on) to `slosh run --ranks 2`: gforker does not forward it,
+    slosh signals the ranks itself; a checkpoint is written and the run completes."""
+    out = tmp_path / "c"
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
+                             "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not (out / "probes.h5").exists():
+        assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGUSR2)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    info = json.loads((out / "run.json").read_text())
+    ckpts = sorted((out / "checkpoints").glob("ckpt_*.h5"))
+    assert info["state"] == "completed" and ckpts, (info, err)
+    assert any(int(c.stem.split("_")[1]) < info["steps"] for c in ckpts), [c.name for c in ckpts]
+
 def _sockets(pid: int) -> set[str]:
     """Socket inodes open in process ``pid``."""
     out = set()
