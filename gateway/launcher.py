@@ -34,6 +34,7 @@ class LocalLauncher:
         self.connect = connect
         self.threads = threads
         self.procs: dict[str, subprocess.Popen] = {}
+        self._run_json_before: dict[str, int | None] = {}  # run.json's mtime when a job was started here
         self.lock = threading.Lock()
         self._session = None
         # control messages follow the envelope's rule like every stream: seq from 0 per job,
@@ -75,6 +76,7 @@ class LocalLauncher:
         out.mkdir(parents=True, exist_ok=True)
         self.provision(job)
         log = open(out / "job.log", "a")
+        self._run_json_before[job.id] = _mtime(out / "run.json")
         p = subprocess.Popen(self.command(job), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                              env={**os.environ, "NUMBA_NUM_THREADS": str(self.threads)})
         self.procs[job.id] = p
@@ -133,9 +135,19 @@ class LocalLauncher:
             return False
 
     def _ended(self, job: Job) -> None:
-        self.procs.pop(job.id, None)
+        p = self.procs.pop(job.id, None)
+        path = Path(job.out_dir) / "run.json"
+        before = self._run_json_before.pop(job.id, "unknown")
+        if before != "unknown" and _mtime(path) == before:
+            # this start never got to write run.json (a resume refused, no router, bad input):
+            # what run.json says is the previous run's, not this one's
+            code = p.returncode if p is not None else None
+            reason = (f"the run exited{f' with code {code}' if code is not None else ''} before it started: "
+                      f"{_last_error(Path(job.out_dir) / 'job.log')}")
+            self.store.update(job.id, state=S.FAILED, pid=None, reason=reason, resume=job.resume)
+            return
         try:
-            run = json.loads((Path(job.out_dir) / "run.json").read_text())
+            run = json.loads(path.read_text())
         except (OSError, ValueError):
             run = {"state": "failed", "reason": "the run ended without writing run.json"}
         state = _RUN_TO_JOB.get(run.get("state"), S.FAILED)
@@ -173,3 +185,22 @@ class LocalLauncher:
 
     def is_final(self, job: Job) -> bool:
         return job.state in FINAL
+
+
+def _mtime(path: Path) -> int | None:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return None
+
+
+def _last_error(log: Path, tail: int = 16384) -> str:
+    """The last ``error:`` line of a job's log (else its last line), for the job's message."""
+    try:
+        with open(log, "rb") as f:
+            f.seek(max(0, f.seek(0, 2) - tail))
+            lines = [ln.strip() for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "see job.log"
+    errors = [ln for ln in lines if ln.startswith("error:")]
+    return (errors or lines or ["see job.log"])[-1][:500]

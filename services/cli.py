@@ -42,6 +42,8 @@ def add_stream_options(sub: argparse._SubParsersAction) -> None:
         g.add_argument("--job", help="job id of the streams (default: the output directory's name)")
         g.add_argument("--max-points", type=argtypes.count0, default=0,
                        help="snapshot decimation: at most this many points per streamed snapshot (0: all)")
+        g.add_argument("--router-wait", type=argtypes.number(0.0, 3600.0), default=30.0, metavar="S",
+                       help="wait this long for a router that is down at the start (default 30; 0: fail at once)")
         _add_connect(g)
         p.set_defaults(make_sinks=make_stream_sinks)
 
@@ -54,7 +56,7 @@ def make_stream_sinks(args, control, out: Path, ranks: int) -> list:
 
     job = args.job or re.sub(r"[^A-Za-z0-9_.-]", "-", Path(out).resolve().name) or "job"
     opts = StreamOptions(job=job, connect=args.connect, creds=credentials("solver"), max_points=args.max_points,
-                         ranks=ranks, out_dir=str(Path(out).resolve()))
+                         router_wait=args.router_wait, ranks=ranks, out_dir=str(Path(out).resolve()))
     sink = ZenohSink(opts, control)
     sink.connect()
     return [sink]

@@ -36,7 +36,7 @@ from pydantic import TypeAdapter
 from services import signing, wire
 from services.wire import models, proto
 from services.wire.envelope import MAX_MESSAGE_BYTES, Envelope
-from services.zsession import Credentials, open_session
+from services.zsession import DEFAULT_ENDPOINT, Credentials, ServiceError, open_session
 from solver.case import Tank, tank_vertices
 from solver.geometry import polygon_ccw
 from solver.sink import ProbeBatch, RunMeta, Snapshot, Status
@@ -52,6 +52,7 @@ class StreamOptions:
     connect: list[str] | None = None
     creds: Credentials | None = None
     max_points: int = 0  # snapshot decimation: at most this many points per snapshot (0: all)
+    router_wait: float = 30.0  # [s] a router that is down at the start (restarting): waited for this long
     queue_size: int = 256
     max_stall: float = 1.0  # [s] the longest the step loop waits for queue space
     linger: float = 1.0  # [s] kept open after the run so late subscribers can recover from the caches
@@ -93,9 +94,17 @@ class ZenohSink:
 
     # ---- Sink ------------------------------------------------------------------
     def connect(self) -> None:
-        """Open the session now (before the run starts), so a missing router is a clear error."""
+        """Open the session now (before the run starts), so a missing router is a clear error;
+        one that is restarting (a supervisor's, the gateway's stack) is waited for."""
         if self.session is None:
-            self.session = open_session(self.opts.connect, self.opts.creds)
+            try:
+                self.session = open_session(self.opts.connect, self.opts.creds)
+            except ServiceError:
+                if self.opts.router_wait <= 0:
+                    raise
+                print(f"no Zenoh router at {', '.join(self.opts.connect or [DEFAULT_ENDPOINT])} yet: waiting up to "
+                      f"{self.opts.router_wait:g} s", file=sys.stderr, flush=True)
+                self.session = open_session(self.opts.connect, self.opts.creds, wait=self.opts.router_wait)
 
     def on_start(self, meta: RunMeta) -> None:
         self.epoch = meta.epoch

@@ -120,25 +120,32 @@ def credentials(role: str, users_file: Path | None = None) -> Credentials | None
     return None
 
 
-def client_config(connect: list[str] | None = None, creds: Credentials | None = None) -> zenoh.Config:
+def client_config(connect: list[str] | None = None, creds: Credentials | None = None,
+                  wait: float = 0.0) -> zenoh.Config:
+    """``wait``: seconds to keep trying to reach a router at open (Zenoh retries, backing off)."""
     c = zenoh.Config()
     c.insert_json5("mode", '"client"')
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("connect/endpoints", json.dumps(connect or [DEFAULT_ENDPOINT]))
     c.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
+    if wait > 0:
+        c.insert_json5("connect/timeout_ms", str(int(wait * 1000)))
     if creds is not None:
         c.insert_json5("transport/auth/usrpwd", json.dumps({"user": creds.user, "password": creds.password}))
     return c
 
 
-def open_session(connect: list[str] | None = None, creds: Credentials | None = None) -> zenoh.Session:
-    """A client session to the router(s) at ``connect``; ServiceError when none answers."""
+def open_session(connect: list[str] | None = None, creds: Credentials | None = None,
+                 wait: float = 0.0) -> zenoh.Session:
+    """A client session to the router(s) at ``connect``; ServiceError when none answers (within
+    ``wait`` seconds)."""
     where = ", ".join(connect or [DEFAULT_ENDPOINT])
     try:
-        return zenoh.open(client_config(connect, creds))
+        return zenoh.open(client_config(connect, creds, wait))
     except zenoh.ZError as err:
         hint = "" if creds else " (no credentials: set SLOSH_ZENOH_USER/PASSWORD or run the router on this host)"
-        raise ServiceError(f"cannot connect to a Zenoh router at {where}{hint}: start one with `slosh router`, "
+        within = f" within {wait:g} s" if wait > 0 else ""
+        raise ServiceError(f"cannot connect to a Zenoh router at {where}{within}{hint}: start one with `slosh router`, "
                            f"or check the credentials ({err})") from None
 
 

@@ -3,10 +3,11 @@ every cell of the state x action table."""
 
 from __future__ import annotations
 
-import signal
-import sqlite3
 import json
 import os
+import shutil
+import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -407,3 +408,21 @@ def test_a_failed_job_resumes_from_its_checkpoint_unless_it_diverged(gateway):
     assert list((data / "jobs" / jid / "checkpoints").glob("ckpt_*.h5"))  # refused for the divergence, not for want of one
     st, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
     assert st == 409 and "diverged" in j["detail"]["detail"] and j["detail"]["status"] == "failed", j
+
+
+def test_a_start_that_fails_before_the_run_is_a_failed_job_saying_why(gateway):
+    """A resume whose process exits before it writes run.json (here its checkpoints are gone;
+    in the soak, the router was restarting) leaves the previous run's run.json: the job is
+    failed with the process's own error, not silently back to paused."""
+    base, data = gateway
+    body = {"case": "sloshing-2d", "overrides": ["resolution.H_over_dr=16", "time.t_end=2.0",
+                                                 "output.checkpoint_every=50"]}
+    jid = call(base, "POST", "/v1/jobs", body)[1]["jobID"]
+    wait_state(base, jid, {"running"})
+    time.sleep(2.0)
+    assert call(base, "POST", f"/v1/jobs/{jid}/pause")[0] == 200
+    assert wait_state(base, jid, {"paused", "completed", "failed"})["status"] == "paused"
+    shutil.rmtree(data / "jobs" / jid / "checkpoints")
+    assert call(base, "POST", f"/v1/jobs/{jid}/resume")[1]["status"] == "queued"
+    j = wait_state(base, jid, {"failed", "paused", "completed"})
+    assert j["status"] == "failed" and "before it started" in j["message"] and "checkpoint" in j["message"], j

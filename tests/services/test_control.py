@@ -13,6 +13,7 @@ from services import wire
 from services.wire import models
 from services.wire.envelope import Envelope
 from services.zsession import ServiceError, open_session
+from tests.services.conftest import free_port
 
 CASE = ["sloshing-2d", "--set", "resolution.H_over_dr=16", "--set", "time.t_end=30"]
 
@@ -76,3 +77,24 @@ def test_two_routers_operator_commands_across(stack, tmp_path):
     command(stack, "operator", "far", "stop")
     assert solver.popen.wait(timeout=60) == 0, solver.text()
     assert json.loads((out / "run.json").read_text())["state"] == "cancelled"
+
+
+def test_a_run_waits_for_a_router_that_is_restarting(stack, tmp_path):
+    """A launched run whose router is down at its start (a supervisor restarting it) waits for
+    it (--router-wait, default 30 s) and streams once it is up, instead of exiting."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "run"
+    solver = stack.start("run", *CASE, "--set", "time.t_end=0.3", "--out", str(out), "--quiet", "--threads", "1",
+                         "--stream", "--job", "late", "--connect", ep, name="solver")
+    solver.wait_for("waiting up to 30 s")
+    time.sleep(1.0)
+    late = stack.start("router", "--listen", ep, name="router-late")
+    try:
+        late.wait_for("listening on")
+        assert solver.popen.wait(timeout=120) == 0, solver.text()
+        assert json.loads((out / "run.json").read_text())["state"] == "completed"
+    finally:
+        late.stop()
+    no_wait = stack.run("run", *CASE, "--set", "time.t_end=0.01", "--out", str(tmp_path / "r2"), "--quiet",
+                        "--stream", "--job", "nowait", "--connect", ep, "--router-wait", "0")
+    assert no_wait.returncode != 0 and "cannot connect to a Zenoh router" in no_wait.stderr, no_wait.stderr
