@@ -34,7 +34,8 @@ class LocalLauncher:
         self.connect = connect
         self.threads = threads
         self.procs: dict[str, subprocess.Popen] = {}
-        self._run_json_before: dict[str, int | None] = {}  # run.json's mtime when a job was started here
+        # when a job was started here: run.json's mtime and job.log's size then
+        self._started: dict[str, tuple[int | None, int]] = {}
         self.lock = threading.Lock()
         self._session = None
         # control messages follow the envelope's rule like every stream: seq from 0 per job,
@@ -76,7 +77,7 @@ class LocalLauncher:
         out.mkdir(parents=True, exist_ok=True)
         self.provision(job)
         log = open(out / "job.log", "a")
-        self._run_json_before[job.id] = _mtime(out / "run.json")
+        self._started[job.id] = (_mtime(out / "run.json"), log.seek(0, os.SEEK_END))
         p = subprocess.Popen(self.command(job), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                              env={**os.environ, "NUMBA_NUM_THREADS": str(self.threads)})
         self.procs[job.id] = p
@@ -137,13 +138,13 @@ class LocalLauncher:
     def _ended(self, job: Job) -> None:
         p = self.procs.pop(job.id, None)
         path = Path(job.out_dir) / "run.json"
-        before = self._run_json_before.pop(job.id, "unknown")
-        if before != "unknown" and _mtime(path) == before:
+        started = self._started.pop(job.id, None)
+        if started is not None and _mtime(path) == started[0]:
             # this start never got to write run.json (a resume refused, no router, bad input):
             # what run.json says is the previous run's, not this one's
             code = p.returncode if p is not None else None
             reason = (f"the run exited{f' with code {code}' if code is not None else ''} before it started: "
-                      f"{_last_error(Path(job.out_dir) / 'job.log')}")
+                      f"{_last_error(Path(job.out_dir) / 'job.log', since=started[1])}")
             self.store.update(job.id, state=S.FAILED, pid=None, reason=reason, resume=job.resume)
             return
         try:
@@ -194,11 +195,11 @@ def _mtime(path: Path) -> int | None:
         return None
 
 
-def _last_error(log: Path, tail: int = 16384) -> str:
-    """The last ``error:`` line of a job's log (else its last line), for the job's message."""
+def _last_error(log: Path, since: int = 0, tail: int = 16384) -> str:
+    """The last ``error:`` line that a job's log got after offset ``since`` (else its last line)."""
     try:
         with open(log, "rb") as f:
-            f.seek(max(0, f.seek(0, 2) - tail))
+            f.seek(max(since, f.seek(0, 2) - tail))
             lines = [ln.strip() for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
     except OSError:
         return "see job.log"
