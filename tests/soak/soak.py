@@ -227,6 +227,11 @@ def main() -> int:
             time.sleep(min(rng.expovariate(1.0 / args.every), max(0.0, window_end - time.monotonic())))
             now = time.monotonic()
             states = {jid: api.job(jid) for jid in jobs}
+            for jid, j in states.items():  # a state no fault of this schedule explains: said, then resumed
+                if j["status"] in ("paused", "failed") and jid not in resume_at and "resume" in j["actions"]:
+                    log(f"unexpected {j['status']} {jid}: {j.get('message')}")
+                    summary.setdefault("unexpected", []).append([round(now - t_start), jid, j["status"], j.get("message")])
+                    resume_at[jid] = now + rng.uniform(5, 30)
             for jid, when in list(resume_at.items()):
                 if now >= when and states[jid]["status"] in ("paused", "failed"):
                     st, j = api.call("POST", f"/v1/jobs/{jid}/resume")
