@@ -326,7 +326,9 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             else:
                 if job.state is JobState.QUEUED:
                     launcher.withdraw(job)
-                store.update(job_id, state=target)
+                # the message says this action, not an earlier one's ("pause requested" on a cancelled job)
+                store.update(job_id, state=target,
+                             reason=None if action == "resume" else f"{action} requested while {job.state.value}")
         return public(find(job_id), s.viewer_url)
 
     @jobs.post("/{job_id}/pause", operation_id="pauseJob")

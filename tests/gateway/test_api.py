@@ -426,3 +426,16 @@ def test_a_start_that_fails_before_the_run_is_a_failed_job_saying_why(gateway):
     assert call(base, "POST", f"/v1/jobs/{jid}/resume")[1]["status"] == "queued"
     j = wait_state(base, jid, {"failed", "paused", "completed"})
     assert j["status"] == "failed" and "before it started" in j["message"] and "checkpoint" in j["message"], j
+
+
+def test_the_message_names_the_last_action(gateway):
+    """A paused job that is cancelled says so, not the earlier "pause requested" (the soak's
+    cancelled job did)."""
+    base, _ = gateway
+    jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
+    wait_state(base, jid, {"running"})
+    time.sleep(1.0)
+    assert call(base, "POST", f"/v1/jobs/{jid}/pause")[0] == 200
+    assert wait_state(base, jid, {"paused", "completed", "failed"})["message"] == "pause requested"
+    code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/cancel")
+    assert code == 200 and j["status"] == "cancelled" and j["message"] == "cancel requested while paused", j
