@@ -42,6 +42,9 @@ from solver.geometry import polygon_ccw
 from solver.sink import ProbeBatch, RunMeta, Snapshot, Status
 
 _HIGH = ("probes", "motion", "status", "log")
+#: [s] kept open after the router came back at the end of a run: the subscribers reconnect
+#: (Zenoh retries every 1 to 4 s) and recover from the caches
+ROUTER_BACK_LINGER = 6.0
 #: points of a snapshot that fit in one wire message (with room for the protobuf framing)
 WIRE_POINTS = (MAX_MESSAGE_BYTES - 2**20) // proto.POINT_DTYPE.itemsize
 
@@ -245,13 +248,36 @@ class ZenohSink:
             self._snap_cv.notify()
         for t in self._threads:
             t.join(timeout=30.0)
-        time.sleep(self.opts.linger)
+        self._linger()
         for h in self._holders:
             h.undeclare()
         for p in self.pubs.values():
             p.undeclare()
         self.session.close()
         self.session = None
+
+
+    def _linger(self) -> None:
+        """Stay reachable ``linger`` s after the run, so that late subscribers recover its last
+        messages from the caches. A router that is away now (being restarted) is waited for
+        first, up to ``router_wait``, and the subscribers then get ``ROUTER_BACK_LINGER`` s to
+        reconnect and recover: else the end of the run would never reach the recorder (soak, run 2:
+        the 95 steps of a run paused while the router was down)."""
+        linger = self.opts.linger
+        if not self._has_router() and self.opts.router_wait > 0:
+            print(f"the Zenoh router is away at the end of the run: waiting up to {self.opts.router_wait:g} s "
+                  "for it, so that the last messages reach the recorder", file=sys.stderr, flush=True)
+            end = time.monotonic() + self.opts.router_wait
+            while not self._has_router() and time.monotonic() < end:
+                time.sleep(0.2)
+            linger = max(linger, ROUTER_BACK_LINGER)
+        time.sleep(linger)
+
+    def _has_router(self) -> bool:
+        try:
+            return bool(list(self.session.info.routers_zid()))
+        except zenoh.ZError:
+            return False
 
 
 def meta_message(meta: RunMeta, job: str, opts: StreamOptions) -> models.Meta:

@@ -158,3 +158,29 @@ def test_killed_then_resumed_latest_epoch_wins(stack, tmp_path):
     stats = [s for (t, _e), s in rep.streams.items() if t.endswith("/stats")]
     assert stats and sum(s.tracker.count for s in stats) >= 3, verify.format_report(rep)
     assert {e for (_t, e) in rep.streams} == {0, 1}
+
+
+def test_router_down_when_the_run_ends_loses_nothing(stack, tmp_path):
+    """The soak's second run: a run that ended while the router was being restarted lost its
+    last probe batch on the wire (95 steps; probes.h5 had them). The publisher now waits for
+    the router at the end and stays until the recorder has recovered the rest from its caches."""
+    rec_dir = tmp_path / "rec"
+    stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    solver = stack.start("run", *CASE, "--set", "time.t_end=30", "--out", str(out), "--quiet", "--threads", "1",
+                         "--stream", "--job", "end", "--connect", stack.endpoint, name="solver")
+    end = time.monotonic() + 120
+    while not any(f.stat().st_size > 4096 for f in (rec_dir / "end").glob("*.mcap")) and time.monotonic() < end:
+        time.sleep(0.2)
+    router = stack.procs[0]
+    router.popen.send_signal(signal.SIGKILL)
+    router.popen.wait()
+    solver.popen.send_signal(signal.SIGINT)  # stop: the run ends (cancelled) while the router is down
+    solver.wait_for("router is away at the end of the run")
+    time.sleep(2.0)
+    stack.start("router", "--listen", stack.endpoint, name="router-again").wait_for("listening on")
+    assert solver.popen.wait(timeout=120) == 0, solver.text()
+    wait_closed(rec_dir / "end", timeout=60)
+    rep = verify.verify([rec_dir / "end"], against=out / "probes.h5")
+    assert rep.ok, verify.format_report(rep)
+    assert json.loads((out / "run.json").read_text())["state"] == "cancelled"
