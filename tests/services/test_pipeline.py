@@ -34,6 +34,13 @@ def wait_closed(job_dir: Path, timeout: float = 30.0) -> list[dict]:
     raise AssertionError(f"the recorder did not close {job_dir} within {timeout} s")
 
 
+def wait_for_data(job_dir: Path, timeout: float = 120.0) -> None:
+    """Until the recorder's segment of a job holds data (the run has started streaming)."""
+    end = time.monotonic() + timeout
+    while not any(f.stat().st_size > 4096 for f in job_dir.glob("*.mcap")) and time.monotonic() < end:
+        time.sleep(0.2)
+
+
 def streams(job_dir: Path) -> dict[str, list]:
     out: dict[str, list] = {}
     for rec in iter_recording([job_dir]):
@@ -80,10 +87,7 @@ def test_recorder_killed_and_restarted_loses_nothing(stack, tmp_path):
     out = tmp_path / "run"
     solver = stack.start("run", *CASE, "--set", "time.t_end=2.0", "--out", str(out), "--quiet", "--threads", "1",
                          "--stream", "--job", "k9", "--connect", stack.endpoint, name="solver")
-    # the kill lands mid-stream, however long the solver took to start on a loaded machine
-    end = time.monotonic() + 120
-    while not any(f.stat().st_size > 4096 for f in (rec_dir / "k9").glob("*.mcap")) and time.monotonic() < end:
-        time.sleep(0.2)
+    wait_for_data(rec_dir / "k9")  # the kill lands mid-stream, however long the solver took to start
     time.sleep(1.0)
     assert solver.popen.poll() is None, "the run ended before the recorder was killed: " + solver.text()
     first.popen.send_signal(signal.SIGKILL)
@@ -169,9 +173,7 @@ def test_router_down_when_the_run_ends_loses_nothing(stack, tmp_path):
     out = tmp_path / "run"
     solver = stack.start("run", *CASE, "--set", "time.t_end=30", "--out", str(out), "--quiet", "--threads", "1",
                          "--stream", "--job", "end", "--connect", stack.endpoint, name="solver")
-    end = time.monotonic() + 120
-    while not any(f.stat().st_size > 4096 for f in (rec_dir / "end").glob("*.mcap")) and time.monotonic() < end:
-        time.sleep(0.2)
+    wait_for_data(rec_dir / "end")
     router = stack.procs[0]
     router.popen.send_signal(signal.SIGKILL)
     router.popen.wait()
