@@ -49,8 +49,21 @@ SLOSH = str(Path(sys.executable).parent / "slosh")
 BASE = "http://127.0.0.1:8080"
 SERVICES = ("recorder", "analytics", "viewer", "gateway")
 JOBS = [("sloshing-2d", 2, ["resolution.H_over_dr=20", "output.checkpoint_every=200", "output.snapshot_every=0.5"]),
-        # from the start of its sea-state record, so that a long t_end stays within the record
+        # calibrated from the start of its sea-state record; the job itself ends 1 s before the
+        # record does (``ending_offset``), so that it runs through the record's most violent 5 s
+        # (at 1689.4 s of 1700) and has impacts to compare (run 2, from the calm start, had none)
         ("lng-sw-2d-quick", 1, ["motion.time_offset=0", "output.checkpoint_every=200", "output.snapshot_every=0.5"])]
+
+
+def ending_offset(name: str, overrides: list[str], t_end: float) -> list[str]:
+    """The overrides of a sea-state job moved to end 1 s before its record ends."""
+    from solver.library import load_case
+
+    motion = load_case(name).motion
+    if getattr(motion, "record", None) is None:
+        return overrides
+    start = max(0.0, motion.record - 1.0 - t_end)
+    return [o for o in overrides if not o.startswith("motion.time_offset=")] + [f"motion.time_offset={start:.2f}"]
 
 
 def log(msg: str) -> None:
@@ -208,6 +221,7 @@ def main() -> int:
         api.call("GET", "/healthz")
         jobs = {}
         for name, ranks, ov in JOBS:
+            ov = ending_offset(name, ov, t_ends[name])
             st, j = api.call("POST", "/v1/jobs", {"case": name, "overrides": ov + [f"time.t_end={t_ends[name]}"],
                                                   "ranks": ranks})
             assert st == 201, j
