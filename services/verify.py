@@ -8,8 +8,9 @@ where the recording has none.
 
 from __future__ import annotations
 
-import json
 import csv
+import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,8 +60,10 @@ class VerifyReport:
     @property
     def snapshots_missing(self) -> int:
         """Snapshots lost beyond the publisher's cache (it keeps the latest two: they are
-        large, and each run keeps every snapshot in its own ``snapshots/``)."""
-        return sum(b - a + 1 for s in self.streams.values() if "/particles/" in s.topic for a, b in s.tracker.missing())
+        large, and each run keeps every snapshot in its own ``snapshots/``). The point clouds
+        only: ``particles/<rank>/info`` (16 deep) has its own line in the stream table."""
+        return sum(b - a + 1 for s in self.streams.values() if re.search(r"/particles/\d+$", s.topic)
+                   for a, b in s.tracker.missing())
 
     @property
     def ok(self) -> bool:
