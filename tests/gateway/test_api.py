@@ -208,11 +208,17 @@ def test_submit_pause_resume_complete_identical(gateway, tmp_path):
         assert a.attrs["epoch"] == 1
 
 
-def test_cancel_queued_and_running(gateway):
-    base, _ = gateway
+def start_long_job(base: str) -> str:
+    """A 30 s job, running for a second already: what pause and cancel act on."""
     jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
     wait_state(base, jid, {"running"})
     time.sleep(1.0)
+    return jid
+
+
+def test_cancel_queued_and_running(gateway):
+    base, _ = gateway
+    jid = start_long_job(base)
     assert call(base, "POST", f"/v1/jobs/{jid}/cancel")[0] == 200
     assert wait_state(base, jid, {"cancelled", "completed", "failed"})["status"] == "cancelled"
     code, body, _ = call(base, "GET", "/v1/jobs?state=cancelled", token=VIEW)
@@ -432,9 +438,7 @@ def test_the_message_names_the_last_action(gateway):
     """A paused job that is cancelled says so, not the earlier "pause requested" (the soak's
     cancelled job did)."""
     base, _ = gateway
-    jid = call(base, "POST", "/v1/jobs", {**QUICK, "overrides": QUICK["overrides"][:1] + ["time.t_end=30"]})[1]["jobID"]
-    wait_state(base, jid, {"running"})
-    time.sleep(1.0)
+    jid = start_long_job(base)
     assert call(base, "POST", f"/v1/jobs/{jid}/pause")[0] == 200
     assert wait_state(base, jid, {"paused", "completed", "failed"})["message"] == "pause requested"
     code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/cancel")

@@ -101,20 +101,29 @@ def test_a_killed_rank_brings_the_job_down(tmp_path):
     assert proc.returncode != 0
 
 
+def start_two_ranks(out, *sets: str) -> subprocess.Popen:
+    """`slosh run dam-break-2d --ranks 2` in the background, with ``--set`` for each of ``sets``."""
+    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
+    over = [a for s in sets for a in ("--set", s)]
+    return subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
+                             *over], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(proc: subprocess.Popen, done, timeout: float = 120.0) -> None:
+    t0 = time.time()
+    while not done():
+        assert proc.poll() is None and time.time() - t0 < timeout, proc.communicate()
+        time.sleep(0.05)
+
+
 def test_pause_two_ranks_through_mpiexec_then_resume(tmp_path):
     """SIGUSR1 to `slosh run --ranks 2` reaches the ranks (through mpiexec): they agree,
     checkpoint and exit paused; the resumed 2-rank run ends bit-identical to an
     uninterrupted 1-rank run."""
     ref = run(tmp_path, "ref", "dam-break-2d", "--set", "time.t_end=0.2")
     out = tmp_path / "p"
-    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
-    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
-                             "--set", "time.t_end=0.2", "--set", "output.checkpoint_every=50"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0 = time.time()
-    while not list((out / "checkpoints").glob("ckpt_*.h5")):
-        assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
-        time.sleep(0.05)
+    proc = start_two_ranks(out, "time.t_end=0.2", "output.checkpoint_every=50")
+    wait_for(proc, lambda: list((out / "checkpoints").glob("ckpt_*.h5")))
     proc.send_signal(signal.SIGUSR1)
     proc.communicate(timeout=120)
     info = json.loads((out / "run.json").read_text())
@@ -125,19 +134,12 @@ def test_pause_two_ranks_through_mpiexec_then_resume(tmp_path):
         assert np.array_equal(a, b)
 
 
-
 def test_checkpoint_signal_reaches_two_local_ranks(tmp_path):
     """SIGUSR2 (checkpoint now, go on) to `slosh run --ranks 2`: gforker does not forward it,
     slosh signals the ranks itself; a checkpoint is written and the run completes."""
     out = tmp_path / "c"
-    exe = os.path.join(os.path.dirname(sys.executable), "slosh")
-    proc = subprocess.Popen([exe, "run", "dam-break-2d", "--out", str(out), "--quiet", "--threads", "1", "--ranks", "2",
-                             "--set", "time.t_end=0.25", "--set", "output.checkpoint_every=100000"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0 = time.time()
-    while not (out / "probes.h5").exists():
-        assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
-        time.sleep(0.05)
+    proc = start_two_ranks(out, "time.t_end=0.25", "output.checkpoint_every=100000")
+    wait_for(proc, (out / "probes.h5").exists)
     time.sleep(1.0)
     proc.send_signal(signal.SIGUSR2)
     _, err = proc.communicate(timeout=300)
