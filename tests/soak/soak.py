@@ -8,9 +8,8 @@ What happens, in order:
 1. ``slosh up --foreground --data OUT/stack`` (its supervisor restarts a service that dies);
    the ports are the stack's defaults (7447, 8080, 9876, 9090), which must be free.
 2. Two jobs through the REST API: ``sloshing-2d`` on 2 ranks and ``lng-sw-2d-quick`` on 1
-   (from the start of its record),
-   their ``time.t_end`` sized from a short calibration run so that the jobs take about 40 %
-   of the duration and their uninterrupted reference runs the rest.
+   (ending 1 s before its sea-state record does, through its most violent seconds), their ``time.t_end`` sized from a short calibration run so that the jobs take about 40 %
+   of the duration and their uninterrupted reference runs (one after the other) the rest.
 3. Until the fault window ends (the duration less the time the reference runs need), every
    ``--every`` seconds (random, mean 25 s) one of: pause a running job (resumed 5-30 s
    later), kill -9 a service (recorder, analytics, viewer, gateway), kill -9 a rank of a job
@@ -227,7 +226,9 @@ def main() -> int:
             assert st == 201, j
             jobs[j["jobID"]] = {"case": name, "ranks": ranks, "overrides": ov, "cancelled": False}
             log(f"submitted {j['jobID']} ({name}, {ranks} rank(s), t_end {t_ends[name]})")
-        ref_seconds = max(t_ends[n] / rates[n] for n, _r, _o in JOBS) * 1.3
+        # the references run one after the other (side by side, 3 ranks on 2 cores took 1862 s
+        # in run 2 where 1115 s were planned)
+        ref_seconds = sum(t_ends[n] / rates[n] for n, _r, _o in JOBS) * 1.2
         window_end = deadline - ref_seconds
         cancel_at = rng.uniform(t_start + (window_end - t_start) * 2 / 3, window_end)
         cancel_job = rng.choice(sorted(jobs))
@@ -307,10 +308,8 @@ def main() -> int:
                            for jid in jobs}
         log(f"jobs ended: {summary['jobs']}")
         t_jobs = time.monotonic()
-        refs = {jid: reference(j["case"], j["ranks"], j["overrides"], t_ends[j["case"]], out / f"ref-{jid}")
-                for jid, j in jobs.items()}
-        for p in refs.values():
-            p.wait()
+        for jid, j in jobs.items():
+            reference(j["case"], j["ranks"], j["overrides"], t_ends[j["case"]], out / f"ref-{jid}").wait()
         summary["reference_wall_s"] = round(time.monotonic() - t_jobs, 1)
         time.sleep(15)  # the recorder closes each job's segment after its final status
         ok = True
