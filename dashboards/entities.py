@@ -25,6 +25,7 @@ import numpy as np
 import rerun as rr
 
 from dashboards.colors import legend_markdown, pressure_colors
+from services.analytics import headline
 from services.wire import models
 from solver.geometry import face_basis
 
@@ -196,12 +197,11 @@ def log_stats(rec, meta: models.Meta, m: models.StatsMsg) -> None:
     counts = np.array([r.count for r in m.rows], dtype=np.float64)
     rec.log("impacts/counts", rr.BarChart(counts), static=True)
     rec.log("impacts/k_ave_3", rr.BarChart(np.array([r.k_ave_3 for r in m.rows])), static=True)
-    table = "| probe | n | max | K-Ave 3 | M-Ave 3 |\n|---|---|---|---|---|\n" + "\n".join(
-        f"| {r.probe} | {r.count} | {r.max:.1f} | {r.k_ave_3:.1f} | {r.m_ave_3:.1f} |" for r in m.rows if r.count)
     reading = "the wall's load" if meta.probe_reading == "wall-load" else "particle pressures (Shepard)"
-    rec.log("impacts/table", rr.TextDocument(f"Per-probe statistics, bar at ship scale{' (final)' if m.final else ''}; "
-                                              f"probes read {reading}:\n\n"
-                                              + table, media_type=rr.MediaType.MARKDOWN), static=True)
+    notes = list(m.warnings) + [f"{r.probe}: {w}" for r in m.rows for w in r.fit_warnings]
+    text = (f"{headline.summary_line(m)}; probes read {reading}.\n\n" + headline.markdown(m)
+            + "".join(f"\n\n**warning:** {n}" for n in notes))
+    rec.log("impacts/table", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
 def log_status(rec, meta: models.Meta, st: models.Status) -> None:

@@ -102,7 +102,6 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     _add_pot_options(p)
     p.add_argument("--format", choices=("table", "csv", "json"), default="table")
     p.add_argument("--probe", action="append", help="only these probes in the printed table (repeatable)")
-    p.add_argument("--bootstrap", type=argtypes.count0, default=200, help="resamples for the GPD confidence intervals (0: none)")
     p.set_defaults(func=cmd_pot)
 
     p = sub.add_parser("report", help="figures like the paper's and a Markdown summary")
@@ -196,7 +195,10 @@ def _add_pot_options(p: argparse.ArgumentParser) -> None:
                    help="static part subtracted per probe group: hydrostatic (default), lowpass, none; e.g. LC=lowpass, *=none")
     p.add_argument("--min-separation", type=argtypes.non_negative, default=1.0, help="declustering window [s, ship scale] (default 1)")
     p.add_argument("--warmup", type=argtypes.non_negative, help="[s, simulated] default: the record's")
-    p.add_argument("--out", type=Path, help="where impacts.csv, stats.json (and the report) go")
+    p.add_argument("--out", type=Path, help="where impacts.csv, stats.json (or the report) go (default: <run dir>/pot, "
+                   "<run dir>/pot/report; ./pot-<name> for a recording)")
+    p.add_argument("--overwrite", action="store_true", help="write into a directory of the live analytics service")
+    p.add_argument("--bootstrap", type=argtypes.count0, default=200, help="resamples for the GPD confidence intervals (0: none)")
 
 
 def _pot_settings(args, lam: float | None = None):
@@ -238,32 +240,49 @@ def _progress(info):
     return show
 
 
-def _pot_out(args) -> Path:
+def _pot_out(args, what: str = "pot") -> Path:
+    """Where ``slosh pot`` / ``slosh report`` write: ``--out``; else ``<run dir>/pot`` for a run
+    directory or a probes.h5 (never the live service's ``analytics/``), and ``./pot-<name>``
+    in the working directory for a recording (nothing is written into a recording unless asked)."""
+    from services.analytics.offline import InputError
+
     if args.out:
-        return args.out
-    p = args.input if args.input.is_dir() else args.input.parent
-    return p / "analytics"
+        out = args.out
+    else:
+        src = args.input if args.input.is_dir() else args.input.parent
+        is_run = (src / "probes.h5").exists() or args.input.suffix in (".h5", ".hdf5")
+        out = src / "pot" if is_run else Path.cwd() / f"pot-{src.name if args.input.is_dir() else args.input.stem}"
+        if what == "report":
+            out = out / "report"
+    live = out / "impacts.sqlite"
+    if live.exists() and not getattr(args, "overwrite", False):
+        raise InputError(f"{out} holds the live analytics service's outputs ({live.name}); give another --out, "
+                         f"or --overwrite to replace its impacts.csv and stats.json")
+    return out
 
 
 def cmd_pot(args) -> int:
-    from services.analytics import offline, stats
+    from services.analytics import headline, offline
 
     def go():
         job = _pot_job(args)
         rows = job.rows(bootstrap=args.bootstrap)
         out = _pot_out(args)
+        replaced = (out / "stats.json").exists()
         offline.write_outputs(job, out, rows)
-        shown = [r for r in rows if not args.probe or r.probe in args.probe]
+        msg = job.stats_msg(job.info.name, rows, final=True)
+        shown = args.probe or None
         if args.format == "table":
-            print(f"# {job.info.name}: {len(job.impacts)} impacts, threshold {job.settings.threshold_ship_pa / 1e5:g} bar "
-                  f"(ship scale, lambda = {job.info.lam:g}); pressures in bar at ship scale; warm-up {job.cfg.warmup:g} s "
-                  f"(simulated) excluded")
-            print(stats.format_table(shown))
+            print(headline.table(msg, shown))
+            print()
+            print("Tables 4-6 layout (bar, ship scale):")
+            print(headline.tables_4_6(msg, shown))
         elif args.format == "csv":
-            print(offline.rows_csv(shown))
+            print(headline.as_csv(msg, shown), end="")
         else:
-            print(offline.rows_json(shown))
-        print(f"impacts and statistics written to {out}/impacts.csv, {out}/stats.json", file=sys.stderr)
+            print(headline.as_json(msg, shown))
+        print(f"impacts and statistics {'replaced in' if replaced else 'written to'} {out}/ (impacts.csv, stats.json)",
+              file=sys.stderr)
         return 0
 
     return _service(go)
@@ -274,8 +293,8 @@ def cmd_report(args) -> int:
 
     def go():
         job = _pot_job(args)
-        out = _pot_out(args) / "report" if not args.out else args.out
-        path = report.write_report(job, args.input, out)
+        out = _pot_out(args, "report")
+        path = report.write_report(job, args.input, out, bootstrap=args.bootstrap)
         print(f"report written to {path}")
         return 0
 

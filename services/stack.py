@@ -216,30 +216,46 @@ def wait(data: Path, job: str) -> dict:
         time.sleep(1.0)
 
 
-def results(data: Path, job: str, timeout: float = 120.0) -> str:
-    """The final impact table (Tables 4-6 layout, bar ship) and where the records are."""
+def stats_path(job: str) -> str:
+    """Where the gateway serves a job's statistics (``slosh.v1.Stats`` as JSON); the one place
+    that knows, for ``results`` and the tests."""
+    return f"/v1/jobs/{job}/stats"
+
+
+def fetch_stats(get, job: str):
+    """The job's statistics through ``get(path) -> JSON``, validated as ``slosh.v1.Stats``."""
+    from services.wire.models import StatsMsg
+
+    return StatsMsg.model_validate(get(stats_path(job)))
+
+
+def results(data: Path, job: str, timeout: float = 180.0) -> str:
+    """The final headline (per probe: n, max, P at E, the 3-hour maximum with its interval,
+    convergence), the Tables 4-6 layout, and where the records and the report are. Waits for
+    the final statistics, which name the report written before them."""
+    from services.analytics import headline
+
     end = time.monotonic() + timeout
     st = None
     while time.monotonic() < end:
         try:
-            st = api(data, "GET", f"/v1/jobs/{job}/stats")
-            if st.get("final"):
+            st = fetch_stats(lambda path: api(data, "GET", path), job)
+            if st.final:
                 break
         except ServiceError:
             pass
         time.sleep(1.0)
-    arts = api(data, "GET", f"/v1/jobs/{job}/artifacts")["artifacts"]
-    out = [f"# {job}: impacts over {st['threshold_bar_ship'] if st else 1.25:g} bar (ship scale)"]
-    if st:
-        head = f"{'Probe':<8} {'Peak Nb.':>8} {'K-Ave 3':>8} {'K-Ave 5':>8} {'K-Ave 10':>8} {'M-Ave 3':>8} {'M-Ave 5':>8} {'M-Ave 10':>8}  (bar)"
-        out += [head] + [f"{r['probe']:<8} {r['count']:>8} {r['k_ave_3']:>8.1f} {r['k_ave_5']:>8.1f} {r['k_ave_10']:>8.1f} "
-                         f"{r['m_ave_3']:>8.1f} {r['m_ave_5']:>8.1f} {r['m_ave_10']:>8.1f}" for r in st["rows"]]
-        out.append(f"{st['impacts']} impacts in all")
+    out = []
+    if st is not None:
+        out += [headline.table(st), "", "Tables 4-6 layout (bar, ship scale):", headline.tables_4_6(st)]
+        if not st.final:
+            out.append(f"(statistics so far: the analytics service did not finish within {timeout:g} s)")
     else:
-        out.append("(no statistics: the analytics service did not finish in time)")
+        out.append(f"# {job}: no statistics (the analytics service did not publish any within {timeout:g} s)")
     jobdir = data / "gateway" / "jobs" / job
-    report = [a["name"] for a in arts if a["name"].endswith("report.md")]
+    arts = {a["name"] for a in api(data, "GET", f"/v1/jobs/{job}/artifacts")["artifacts"]}
+    rep = f"analytics/{st.report}" if st is not None and st.report else None
     out.append(f"run directory: {jobdir}")
-    out.append(f"report:        {jobdir / report[0] if report else '(none)'}")
+    out.append(f"report:        {jobdir / rep if rep in arts else '(none)'}")
     out.append(f"MCAP:          {data / 'recordings' / job}/")
     return "\n".join(out)

@@ -227,6 +227,13 @@ class Limits(_Model):
     U_impact: float | None = Field(
         None, gt=0, description="impact velocity for the water-hammer limit rho c0 U (Table 3); "
         "default sqrt(g H) [m/s]")
+    wc_drho: float = Field(
+        0.01, gt=0, lt=1, description="weakly-compressible limit on max |drho/rho|: a run that passes it ends "
+        "with a warning (and its statistics say so); also the reliability limit of the impact peaks, "
+        "P = wc_drho rho0 c0^2 (Table 3, 1 %) [-]")
+    wc_mach: float = Field(
+        0.1, gt=0, lt=1, description="weakly-compressible limit on the max Mach number |u| / c0: a run that "
+        "passes it ends with a warning (and its statistics say so) [-]")
 
 
 class Case(_Model):

@@ -264,6 +264,8 @@ def extra_sinks(args, control: Control, out: Path, comm) -> list:
 
 def _finish(summary: dict, out: Path) -> int:
     print_summary(summary, out)
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     if summary["state"] == "failed":
         print(f"error: run failed: {summary['reason']}", file=sys.stderr)
         return EXIT_FAILED

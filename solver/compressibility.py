@@ -17,7 +17,7 @@ class Limits:
     dp_max: float  # estimated max pressure variation rho g H [Pa]
     c0_min: float  # eq. (3): max(10 U_max, 10 sqrt(dp_max / rho)) [m/s]
     c0: float  # the case's c0 [m/s]
-    p_reliable: float  # P(drho/rho = 1%) = 0.01 rho c0^2 [Pa]
+    p_reliable: float  # P(drho/rho = limits.wc_drho, 1 %) = wc_drho rho c0^2 [Pa]
     u_impact: float  # [m/s]
     p_hammer: float  # rho c0 U_impact [Pa]
     p_cap: float  # peaks above this are capped (50 bar ship, sec. 5.2) [Pa]
@@ -49,8 +49,23 @@ def limits(case: Case) -> Limits:
     dp = f.rho0 * f.g * H
     c0_min = max(10 * u, 10 * math.sqrt(dp / f.rho0))
     u_imp = case.limits.U_impact if case.limits.U_impact is not None else u
-    return Limits(u, dp, c0_min, f.c0, 0.01 * f.rho0 * f.c0**2, u_imp, f.rho0 * f.c0 * u_imp,
+    return Limits(u, dp, c0_min, f.c0, case.limits.wc_drho * f.rho0 * f.c0**2, u_imp, f.rho0 * f.c0 * u_imp,
                   CAP_SHIP / Froude(case.output.report_scale).pressure)
+
+
+def wc_warnings(max_drho: float | None, max_mach: float | None, wc_drho: float | None,
+                wc_mach: float | None) -> list[str]:
+    """What a run that passed its weakly-compressible limits (case ``[limits]`` wc_drho,
+    wc_mach) must say at its end, in its statistics and its report."""
+    out = []
+    if max_drho is not None and wc_drho is not None and max_drho > wc_drho:
+        out.append(f"max |drho/rho| = {max_drho:.3g} passed the weakly-compressible limit limits.wc_drho = {wc_drho:g}: "
+                   f"the fluid was compressed beyond what the model represents; the impact pressures are not "
+                   f"reliable (raise fluid.c0 or refine)")
+    if max_mach is not None and wc_mach is not None and max_mach > wc_mach:
+        out.append(f"max Mach = {max_mach:.3g} passed the weakly-compressible limit limits.wc_mach = {wc_mach:g}: "
+                   f"the flow was too fast for the model's speed of sound (raise fluid.c0)")
+    return out
 
 
 def warning(case: Case) -> str | None:

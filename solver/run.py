@@ -168,7 +168,8 @@ class Runner:
         n = int(self.sim.global_sum(self.sim.n))
         return RunMeta(c.resolved_dict(), self.case_hash, c.dims, n, self.sim.dt, names, self.sim.probe_pos,
                        self.sim.probe_nrm, self.epoch,
-                       {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap},
+                       {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap,
+                        "wc_drho": c.limits.wc_drho, "wc_mach": c.limits.wc_mach},
                        resume_step=self.start_step if self.epoch else None, probe_sizes=self.sim.probe_size)
 
     def _emit(self, name: str, obj) -> None:
@@ -352,6 +353,7 @@ class Runner:
             "phase_seconds": dict(s.times.seconds),
             "last_checkpoint": self.last_checkpoint,
             "limits": compressibility.limits(c).as_dict(fr.lam),
+            "warnings": compressibility.wc_warnings(self.max_drho, self.max_mach, c.limits.wc_drho, c.limits.wc_mach),
             "state": state.value,
             "reason": reason,
         }

@@ -12,6 +12,7 @@ import numpy as np
 from services.analytics import stats
 from services.analytics.pot import STATIC_MODES, Impact, PotConfig, PotEngine, ProbeSetup, probe_group
 from services.wire import models
+from solver import compressibility
 
 BAR = 1e5
 
@@ -97,7 +98,19 @@ class JobAnalysis:
         self.engine = PotEngine(self.cfg, settings.setups(info), info.dt * info.probe_every)
         self.impacts: list[Impact] = []
         self.t_last = 0.0
-        self._fits: dict[str, tuple[int, object]] = {}
+        self.max_drho: float | None = None  # the run's, as its status messages (or run.json) say
+        self.max_mach: float | None = None
+
+    def observe(self, max_drho: float | None, max_mach: float | None) -> None:
+        """The run's max |drho/rho| and Mach so far (for the weakly-compressible warnings)."""
+        if max_drho is not None:
+            self.max_drho = max(self.max_drho or 0.0, max_drho)
+        if max_mach is not None:
+            self.max_mach = max(self.max_mach or 0.0, max_mach)
+
+    def warnings(self) -> list[str]:
+        lim = self.info.limits
+        return compressibility.wc_warnings(self.max_drho, self.max_mach, lim.get("wc_drho"), lim.get("wc_mach"))
 
     def feed(self, step, time, pressure, epoch: int = 0) -> list[Impact]:
         new = self.engine.feed(np.asarray(step), np.asarray(time), np.asarray(pressure), epoch)
@@ -111,29 +124,32 @@ class JobAnalysis:
         self.impacts.extend(new)
         return new
 
+    def selected(self, probe: str) -> list[Impact]:
+        """The probe's impacts outside the warm-up (what the statistics use)."""
+        return [i for i in self.impacts if i.probe == probe and "warmup" not in i.flags]
+
     def peaks(self, probe: str) -> tuple[np.ndarray, np.ndarray]:
         """Peaks [bar ship] and peak times [s] of the probe's impacts outside the warm-up."""
-        sel = [i for i in self.impacts if i.probe == probe and "warmup" not in i.flags]
+        sel = self.selected(probe)
         return (np.array([self.info.to_bar_ship(i.p_max) for i in sel]), np.array([i.t_peak for i in sel]))
 
-    def rows(self, bootstrap: int = 0) -> list[stats.ProbeRow]:
-        info = self.info
+    @property
+    def record_h(self) -> float:
+        """The record after the warm-up [h, ship scale]."""
+        return max(0.0, self.t_last - self.cfg.warmup) * self.info.time_scale / 3600
+
+    def rows(self, bootstrap: int = 0, ml: bool = True) -> list[stats.ProbeRow]:
+        """Tables 4-6 and the headline per probe. ``bootstrap`` resamples for the 90 %
+        intervals; ``ml`` runs the maximum-likelihood cross-check (the live ticks skip both)."""
         thr = self.settings.threshold_ship_pa / BAR
-        observed = max(0.0, self.t_last - self.cfg.warmup) * info.time_scale
-        frac = observed / stats.STORM_S if observed > 0 else None
+        frac = self.record_h * 3600 / stats.STORM_S or None
         out = []
-        for name in info.probes:
-            p, t = self.peaks(name)
-            cached = self._fits.get(name)
-            if not bootstrap and cached is not None and cached[0] == len(p):
-                row = stats.probe_row(name, p)
-                row.gpd = cached[1]
-            else:
-                row = stats.probe_row(name, p, threshold=thr, times=t, storm_fraction=frac, bootstrap=bootstrap,
-                                      e_target=self.settings.e_target)
-                if not bootstrap:
-                    self._fits[name] = (len(p), row.gpd)
-            out.append(row)
+        for name in self.info.probes:
+            sel = self.selected(name)
+            p = np.array([self.info.to_bar_ship(i.p_max) for i in sel])
+            out.append(stats.probe_row(name, p, threshold=thr, times=np.array([i.t_peak for i in sel]),
+                                       storm_fraction=frac, bootstrap=bootstrap, e_target=self.settings.e_target,
+                                       flags=[i.flags for i in sel], ml=ml))
         return out
 
     def impact_msg(self, imp: Impact, seq: int) -> models.ImpactMsg:
@@ -147,8 +163,10 @@ class JobAnalysis:
             p_max_bar_ship=i.to_bar_ship(imp.p_max), p_total_bar_ship=i.to_bar_ship(imp.p_total),
             rise_half_ship_ms=ms(imp.rise_half), rise_threshold_ship_ms=ms(imp.rise_threshold))
 
-    def stats_msg(self, job: str, rows: list[stats.ProbeRow], final: bool) -> models.StatsMsg:
+    def stats_msg(self, job: str, rows: list[stats.ProbeRow], final: bool, report: str | None = None) -> models.StatsMsg:
         return models.StatsMsg(job=job, step=self.engine.last_step, time=self.t_last,
                                threshold_bar_ship=self.settings.threshold_ship_pa / BAR, warmup=self.cfg.warmup,
                                e_target=self.settings.e_target, final=final, impacts=len(self.impacts),
-                               rows=[models.StatsRow(**r.as_dict()) for r in rows])
+                               rows=[models.StatsRow(**r.as_dict()) for r in rows], record_h_ship=self.record_h,
+                               storm_h=stats.STORM_S / 3600, min_fit=stats.MIN_FIT,
+                               converged_within=stats.CONVERGED_WITHIN, warnings=self.warnings(), report=report)

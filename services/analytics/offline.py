@@ -112,6 +112,7 @@ def analyse_record(info: RecordInfo, batches, settings: Settings, probes: list[s
         job = JobAnalysis(info, settings)
     except ValueError as err:
         raise InputError(str(err)) from None
+    job.observe(*_run_extremes(where))
     for step, t, p, epoch in batches:
         job.feed(step, t, p, epoch)
         if progress is not None:
@@ -120,7 +121,21 @@ def analyse_record(info: RecordInfo, batches, settings: Settings, probes: list[s
     return job
 
 
-def write_outputs(job: JobAnalysis, out: Path, rows) -> None:
+def _run_extremes(where) -> tuple[float | None, float | None]:
+    """The run's max |drho/rho| and Mach from the run.json beside its probes.h5 (none for a
+    recording, or a run that has not ended: no weakly-compressible check then)."""
+    if not isinstance(where, (str, Path)):
+        return None, None
+    p = Path(where)
+    run_json = (p.parent if p.suffix in (".h5", ".hdf5") else p) / "run.json"
+    try:
+        s = json.loads(run_json.read_text())
+        return float(s["max_drho"]), float(s["max_mach"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None, None
+
+
+def write_outputs(job: JobAnalysis, out: Path, rows, report: str | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "impacts.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -132,21 +147,8 @@ def write_outputs(job: JobAnalysis, out: Path, rows) -> None:
             d = asdict(i)
             d["flags"] = " ".join(d["flags"])
             w.writerow([d[k] for k in keys])
-    msg = job.stats_msg(job.info.name, rows, final=True)
+    msg = job.stats_msg(job.info.name, rows, final=True, report=report)
     (out / "stats.json").write_text(msg.model_dump_json(indent=1) + "\n")
-
-
-def rows_json(rows) -> str:
-    return json.dumps([r.as_dict() for r in rows], indent=1)
-
-
-def rows_csv(rows) -> str:
-    keys = ["probe", "count", "max", "k_ave_3", "k_ave_5", "k_ave_10", "m_ave_3", "m_ave_5", "m_ave_10"]
-    lines = [",".join(keys)]
-    for r in rows:
-        d = r.as_dict()
-        lines.append(",".join(str(d[k]) if k == "probe" or k == "count" else f"{d[k]:.4g}" for k in keys))
-    return "\n".join(lines)
 
 
 __all__ = ["InputError", "analyse", "open_record", "parse_pressure", "write_outputs"]

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from services.analytics import stats  # noqa: E402
+from services.analytics import headline, stats  # noqa: E402
 from services.analytics.core import BAR, JobAnalysis  # noqa: E402
 from services.analytics.offline import open_record  # noqa: E402
 
@@ -144,10 +144,14 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def write_report(job: JobAnalysis, source, out: Path) -> Path:
+def write_report(job: JobAnalysis, source, out: Path, rows=None, bootstrap: int = 200) -> Path:
+    """Figures and ``report.md`` (the headline first, then Tables 4-6 and the figures).
+    ``rows``: the statistics already computed (the live service's final ones); else they are
+    computed here with ``bootstrap`` resamples."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = job.rows(bootstrap=0)
+    rows = job.rows(bootstrap=bootstrap) if rows is None else rows
+    msg = job.stats_msg(job.info.name, rows, final=True)
     probes = critical(job, rows) or job.info.probes[:4]
     figs = [("Peak sequences (cf. Fig. 14)", _fig_sequences(job, probes, out)),
             ("Peak vs rise time, model scale (cf. Fig. 15)", _fig_rise(job, probes, out)),
@@ -158,8 +162,16 @@ def write_report(job: JobAnalysis, source, out: Path) -> Path:
     md = [f"# Impact report: {i.name}", "",
           f"{len(job.impacts)} impacts; threshold {job.settings.threshold_ship_pa / BAR:g} bar at ship scale "
           f"(lambda = {i.lam:g}); warm-up {job.cfg.warmup:g} s simulated excluded from the statistics; "
-          f"analysed to t = {job.t_last:.4g} s simulated ({job.t_last * i.time_scale:.4g} s ship).", "",
-          "Pressures in bar at ship scale (Tables 4-6 layout):", "", "```", stats.format_table(rows), "```", ""]
+          f"analysed to t = {job.t_last:.4g} s simulated ({job.t_last * i.time_scale:.4g} s ship); "
+          f"record after the warm-up {job.record_h:.2g} h of the {stats.STORM_S / 3600:g}-hour storm.", "",
+          "## Headline (bar, ship scale)", "",
+          f"P(E) and the {stats.STORM_S / 3600:g}-hour most probable maximum from a generalized Pareto fit of the "
+          f"peaks over the threshold (90 % bootstrap intervals); no fit below n = {stats.MIN_FIT}. flagged: impacts "
+          "beyond the weakly-compressible reliability limit / the water-hammer limit / capped (Table 3).", "",
+          headline.markdown(msg), ""]
+    notes = list(msg.warnings) + [f"{r.probe}: {w}" for r in msg.rows for w in r.fit_warnings]
+    md += [f"- warning: {n}" for n in notes] + ([""] if notes else [])
+    md += ["## Tables 4-6 layout (bar, ship scale)", "", "```", headline.tables_4_6(msg), "```", ""]
     for title, path in figs:
         if path is not None:
             md += [f"## {title}", "", f"![{title}]({path.name})", ""]

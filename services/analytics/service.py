@@ -105,6 +105,7 @@ class LiveJob:
             self.job.impacts = self.store.impacts()
             self.job.engine.restore(state["engine"])
             self.job.t_last = state["t_last"]
+            self.job.observe(*state.get("observed", (None, None)))
             self.seq = len(self.job.impacts)
             self.finished = bool(state.get("finished"))
             self.stats_seq = state.get("stats_seq", -1) + 1
@@ -162,18 +163,21 @@ class LiveJob:
         if self.finished or now - self.last_stats < self.cfg.stats_every:
             return
         self.last_stats = now
-        self._commit(self.job.rows(bootstrap=0), final=False)
+        self._commit(self.job.rows(bootstrap=0, ml=False), final=False)
 
-    def _commit(self, rows, final: bool) -> None:
-        msg = self.job.stats_msg(self.meta.job, rows, final)
+    def _commit(self, rows, final: bool, report: str | None = None) -> None:
+        msg = self.job.stats_msg(self.meta.job, rows, final, report=report)
         first = self.seq - len(self.pending)
         self.store.commit(self.pending, first, {"engine": self.job.engine.state(), "t_last": self.job.t_last,
-                                                "finished": final, "stats_seq": self.stats_seq}, msg.model_dump_json())
+                                                "finished": final, "stats_seq": self.stats_seq,
+                                                "observed": (self.job.max_drho, self.job.max_mach)},
+                          msg.model_dump_json())
         self.pending = []
         self.stats_pub.put(msg.encode(), attachment=Envelope.now(self.stats_seq, 0, self.job.engine.last_step).pack())
         self.stats_seq += 1
 
     def on_status(self, st: models.Status) -> None:
+        self.job.observe(st.max_drho, st.max_mach)
         if st.state.value == "completed":
             self.final_step = st.step
             self._maybe_finish()
@@ -181,12 +185,14 @@ class LiveJob:
     def finish(self) -> None:
         self._publish(self.job.finish())
         rows = self.job.rows(bootstrap=self.cfg.final_bootstrap)
-        self._commit(rows, final=True)
-        self.finished = True
-        if self.cfg.report:
+        rep = None
+        if self.cfg.report:  # before the final statistics, which name it: who sees them finds the report
             src = self.run_dir / "probes.h5" if self.run_dir is not None else None
-            report.write_report(self.job, src if src is not None and src.exists() else None, self.dir / "report")
-        write_outputs(self.job, self.dir, rows)  # stats.json last: it says the job's record is complete
+            rep = report.write_report(self.job, src if src is not None and src.exists() else None, self.dir / "report",
+                                      rows=rows).relative_to(self.dir).as_posix()
+        self._commit(rows, final=True, report=rep)
+        self.finished = True
+        write_outputs(self.job, self.dir, rows, report=rep)  # stats.json last: it says the job's record is complete
         self.log(f"{self.meta.job}: final statistics of {len(self.job.impacts)} impacts written to {self.dir}")
 
 
@@ -266,7 +272,7 @@ class Analytics:
                 s.undeclare()
             for j in self.jobs.values():
                 if not j.finished:
-                    j._commit(j.job.rows(bootstrap=0), final=False)
+                    j._commit(j.job.rows(bootstrap=0, ml=False), final=False)
                 j.store.close()
         return 0
 

@@ -4,7 +4,9 @@ in whatever unit they come (the reports use bar at ship scale)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import warnings
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy import stats as sps
@@ -38,9 +40,16 @@ def m_ave(peaks, m: int) -> float:
     return float(p[:q].mean()) if q > 0 else 0.0
 
 
+MIN_FIT = 10  # exceedances below which no GPD is fitted
+CONVERGED_WITHIN = 0.05  # the 3-hour maximum moved less than this when the last quarter was added
+PWM_SHAPE_LIMIT = 0.5  # probability-weighted moments exist only for shape < 0.5
+SHAPE_WARN = 0.4  # warn from here on
+RELIABILITY_FLAGS = ("capped", "beyond_reliable", "beyond_hammer")
+
+
 @dataclass
 class GpdFit:
-    shape: float  # xi (scipy's c)
+    shape: float  # xi (scipy's c) of the fit the levels come from
     scale: float  # sigma [pressure unit]
     n: int  # exceedances fitted
     p_at_e: float  # pressure exceeded by one impact in 1/e_target [unit]
@@ -48,18 +57,42 @@ class GpdFit:
     mpm_3h: float | None  # most probable maximum of a 3-hour storm [unit]
     mpm_3h_ci: tuple[float, float] | None
     convergence: float | None  # |change of mpm_3h (or p_at_e)| when the last quarter of the record is added, relative
+    method: str = "pwm"  # "pwm" (probability-weighted moments) or "ml" (maximum likelihood, when PWM is invalid)
+    pwm: tuple[float, float] | None = None  # (xi, sigma) by probability-weighted moments; None when they do not exist
+    ml: tuple[float, float] | None = None  # (xi, sigma) by scipy's maximum likelihood (location 0); None if not run
+    p_at_e_ml: float | None = None
+    mpm_3h_ml: float | None = None
+    warnings: list[str] = field(default_factory=list)
 
 
 def _fit(x: np.ndarray) -> tuple[float, float]:
     """GPD (location 0) by probability-weighted moments (Hosking & Wallis 1987): closed form,
-    so the bootstrap of 40 probes costs milliseconds; valid for shape < 0.5. Returns (xi, sigma)."""
+    so the bootstrap of 40 probes costs milliseconds; valid for shape < 0.5 (beyond, the
+    moments do not exist and sigma comes out <= 0). Returns (xi, sigma)."""
     xs = np.sort(x)
     n = len(xs)
     a0 = xs.mean()
     a1 = float(np.sum((n - np.arange(1, n + 1)) / (n - 1) * xs) / n)
+    if a0 - 2 * a1 <= 0:
+        return math.inf, math.nan
     k = a0 / (a0 - 2 * a1) - 2.0
     sigma = 2 * a0 * a1 / (a0 - 2 * a1)
     return float(-k), float(sigma)
+
+
+def _fit_ml(x: np.ndarray) -> tuple[float, float] | None:
+    """GPD (location 0) by maximum likelihood (scipy); None when the optimiser fails."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            c, _loc, scale = sps.genpareto.fit(x, floc=0.0)
+        except (ValueError, RuntimeError, FloatingPointError):
+            return None
+    return (float(c), float(scale)) if np.isfinite(c) and scale > 0 else None
+
+
+def _valid(fit: tuple[float, float]) -> bool:
+    return fit[0] < PWM_SHAPE_LIMIT and fit[1] > 0
 
 
 def _levels(c, scale, u, e_target, n_storm):
@@ -69,9 +102,14 @@ def _levels(c, scale, u, e_target, n_storm):
 
 
 def gpd(peaks, threshold: float, *, e_target: float = 0.01, impacts_per_storm: float | None = None,
-        times=None, bootstrap: int = 200, seed: int = 0, min_n: int = 10) -> GpdFit | None:
-    """Fit a GPD to ``peaks - threshold`` (probability-weighted moments, location 0); None below ``min_n``.
+        times=None, bootstrap: int = 200, seed: int = 0, min_n: int = MIN_FIT, ml: bool = True) -> GpdFit | None:
+    """Fit a GPD to ``peaks - threshold`` (location 0); None below ``min_n``, or when neither
+    fit exists.
 
+    Probability-weighted moments give the levels while the shape is below 0.5 (their
+    validity limit); there maximum likelihood (``ml``) takes over. With ``ml`` the ML fit is
+    always run as a cross-check and its levels kept next to the PWM ones; a warning says
+    when the shape nears the limit or the two fits disagree beyond the 90 % interval.
     ``impacts_per_storm``: the expected number of impacts in 3 hours (for the most probable
     maximum: the level exceeded once in that many impacts). ``times`` (peak times) orders
     the record for the convergence indicator.
@@ -81,7 +119,22 @@ def gpd(peaks, threshold: float, *, e_target: float = 0.01, impacts_per_storm: f
     x = x[x >= 0]
     if len(x) < min_n:
         return None
-    c, scale = _fit(x)
+    pwm = _fit(x)
+    mlf = _fit_ml(x) if ml or not _valid(pwm) else None
+    notes: list[str] = []
+    if _valid(pwm) and (mlf is None or mlf[0] < PWM_SHAPE_LIMIT):
+        method, fitter, (c, scale) = "pwm", _fit, pwm
+        top = max(pwm[0], mlf[0] if mlf else -math.inf)
+        if top >= SHAPE_WARN:
+            notes.append(f"GPD shape {pwm[0]:.2f} near the 0.5 limit of probability-weighted moments"
+                         + (f" (maximum likelihood: {mlf[0]:.2f})" if mlf else ""))
+    elif mlf is not None:
+        method, fitter, (c, scale) = "ml", _fit_ml, mlf
+        got = f"{pwm[0]:.2f}" if _valid(pwm) else ">= 0.5"
+        notes.append(f"GPD shape {mlf[0]:.2f} by maximum likelihood ({got} by probability-weighted moments, which "
+                     f"hold only below 0.5): the maximum-likelihood fit is used")
+    else:
+        return None
     p_e, mpm = _levels(c, scale, threshold, e_target, impacts_per_storm)
     ci_e = ci_m = None
     if bootstrap:
@@ -91,22 +144,87 @@ def gpd(peaks, threshold: float, *, e_target: float = 0.01, impacts_per_storm: f
             xb = rng.choice(x, size=len(x), replace=True)
             if np.ptp(xb) == 0:
                 continue
-            est.append(_levels(*_fit(xb), threshold, e_target, impacts_per_storm))
+            fb = fitter(xb)
+            if fb is None or (method == "pwm" and not _valid(fb)):
+                continue
+            est.append(_levels(*fb, threshold, e_target, impacts_per_storm))
         if est:
             e = np.array([a for a, _ in est])
             ci_e = (float(np.quantile(e, 0.05)), float(np.quantile(e, 0.95)))
             if mpm is not None:
                 m = np.array([b for _, b in est])
                 ci_m = (float(np.quantile(m, 0.05)), float(np.quantile(m, 0.95)))
+    p_e_ml = mpm_ml = None
+    if mlf is not None:
+        p_e_ml, mpm_ml = _levels(*mlf, threshold, e_target, impacts_per_storm)
+        if method == "pwm" and ci_e is not None and not ci_e[0] <= p_e_ml <= ci_e[1]:
+            notes.append(f"maximum likelihood gives P(E) {p_e_ml:.3g}, outside the 90 % interval of the "
+                         f"probability-weighted fit ({ci_e[0]:.3g}-{ci_e[1]:.3g})")
     conv = None
     if times is not None:
         t = np.asarray(times, dtype=float)[p - threshold >= 0]
         early = x[t <= t.min() + 0.75 * (t.max() - t.min())]
         if len(early) >= min_n and len(early) < len(x):
-            pe2, mpm2 = _levels(*_fit(early), threshold, e_target, impacts_per_storm)
-            ref, old = (mpm, mpm2) if mpm is not None else (p_e, pe2)
-            conv = abs(ref - old) / abs(ref) if ref else None
-    return GpdFit(c, scale, len(x), p_e, ci_e, mpm, ci_m, conv)
+            fe = fitter(early)
+            if fe is not None and (method == "ml" or _valid(fe)):
+                pe2, mpm2 = _levels(*fe, threshold, e_target, impacts_per_storm)
+                ref, old = (mpm, mpm2) if mpm is not None else (p_e, pe2)
+                conv = abs(ref - old) / abs(ref) if ref else None
+    return GpdFit(c, scale, len(x), p_e, ci_e, mpm, ci_m, conv, method, pwm if _valid(pwm) else None, mlf,
+                  p_e_ml, mpm_ml, notes)
+
+
+@dataclass
+class Headline:
+    """What the user came for, per probe: n, max, P at E, the most probable 3-hour maximum
+    with its 90 % interval, the convergence figure and a plain verdict. ``why`` names, for
+    each value that is None, the reason it cannot be computed."""
+
+    n: int
+    max: float | None
+    p_at_e: float | None
+    p_at_e_ci: tuple[float, float] | None
+    mpm_3h: float | None
+    mpm_3h_ci: tuple[float, float] | None
+    convergence: float | None
+    verdict: str
+    why: dict[str, str] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def headline(peaks, fit: GpdFit | None, *, record_h: float, storm_h: float = STORM_S / 3600, min_n: int = MIN_FIT,
+             converged_within: float = CONVERGED_WITHIN) -> Headline:
+    p = np.asarray(peaks, dtype=float)
+    n = len(p)
+    rec = f"record {record_h:.2g} h of {storm_h:g} h"
+    why: dict[str, str] = {}
+    if n == 0:
+        why["max"] = "no impacts"
+    if fit is None:
+        reason = f"n < {min_n}: no fit" if n < min_n else "no GPD fit exists for these peaks"
+        for k in ("p_at_e", "p_at_e_ci", "mpm_3h", "mpm_3h_ci", "convergence"):
+            why[k] = reason
+        return Headline(n, float(p.max()) if n else None, None, None, None, None, None,
+                        f"{rec}: not converged ({reason})", why)
+    if fit.p_at_e_ci is None:
+        why["p_at_e_ci"] = "no bootstrap (live figures; the final ones have it)"
+    if fit.mpm_3h is None:
+        why["mpm_3h"] = why["mpm_3h_ci"] = "no record length after the warm-up" if record_h <= 0 \
+            else "fewer than one impact per 3 hours"
+    elif fit.mpm_3h_ci is None:
+        why["mpm_3h_ci"] = why.get("p_at_e_ci", "no bootstrap")
+    if fit.convergence is None:
+        why["convergence"] = f"n < {min_n} in the first 3/4"
+        verdict = f"{rec}: convergence unknown (fewer than {min_n} impacts in the first 3/4 of the record)"
+    elif fit.convergence > converged_within:
+        what = "3-h max" if fit.mpm_3h is not None else "P(E)"
+        verdict = f"{rec}: not converged ({what} moved {fit.convergence * 100:.1f}% with the last quarter)"
+    else:
+        verdict = f"{rec}: converged to {converged_within:.0%} ({fit.convergence * 100:.1f}% with the last quarter)"
+    return Headline(n, float(p.max()), fit.p_at_e, fit.p_at_e_ci, fit.mpm_3h, fit.mpm_3h_ci, fit.convergence,
+                    verdict, why)
 
 
 @dataclass
@@ -117,6 +235,9 @@ class ProbeRow:
     k_ave: dict[int, float]
     m_ave: dict[int, float]
     gpd: GpdFit | None = None
+    headline: Headline | None = None
+    flagged: dict[str, int] = field(default_factory=dict)  # impacts per reliability flag
+    clean: Headline | None = None  # the headline without the flagged impacts
 
     def as_dict(self) -> dict:
         d = {"probe": self.probe, "count": self.count, "max": self.max,
@@ -124,29 +245,42 @@ class ProbeRow:
         if self.gpd is not None:
             g = self.gpd
             d.update(gpd_shape=g.shape, gpd_scale=g.scale, gpd_n=g.n, p_at_e=g.p_at_e, p_at_e_ci=g.p_at_e_ci,
-                     mpm_3h=g.mpm_3h, mpm_3h_ci=g.mpm_3h_ci, convergence=g.convergence)
+                     mpm_3h=g.mpm_3h, mpm_3h_ci=g.mpm_3h_ci, convergence=g.convergence, gpd_method=g.method,
+                     gpd_shape_ml=g.ml[0] if g.ml else None, p_at_e_ml=g.p_at_e_ml, mpm_3h_ml=g.mpm_3h_ml,
+                     fit_warnings=list(g.warnings))
+        if self.headline is not None:
+            d["headline"] = self.headline.as_dict()
+        if self.clean is not None:
+            d["clean"] = self.clean.as_dict()
+        d["flagged"] = dict(self.flagged)
         return d
 
 
 def probe_row(name: str, peaks, *, threshold: float | None = None, times=None, storm_fraction: float | None = None,
-              bootstrap: int = 200, e_target: float = 0.01) -> ProbeRow:
-    """One row of Tables 4-6 (+ the GPD fit when ``threshold`` is given). ``storm_fraction``:
-    observed (post warm-up) duration / 3 hours, both at ship scale."""
+              bootstrap: int = 200, e_target: float = 0.01, flags=None, ml: bool = True) -> ProbeRow:
+    """One row of Tables 4-6 (+ the GPD fit and the headline when ``threshold`` is given).
+    ``storm_fraction``: observed (post warm-up) duration / 3 hours, both at ship scale.
+    ``flags``: each peak's flags; the reliability ones are counted, and the headline is
+    computed again without the flagged peaks."""
     p = np.asarray(peaks, dtype=float)
     row = ProbeRow(name, len(p), float(p.max()) if len(p) else 0.0, {k: k_ave(p, k) for k in K_LIST},
                    {m: m_ave(p, m) for m in M_LIST})
-    if threshold is not None:
-        per_storm = len(p) / storm_fraction if storm_fraction else None
-        row.gpd = gpd(p, threshold, e_target=e_target, impacts_per_storm=per_storm, times=times, bootstrap=bootstrap)
+    flags = [()] * len(p) if flags is None else list(flags)
+    row.flagged = {f: sum(f in fl for fl in flags) for f in RELIABILITY_FLAGS}
+    if threshold is None:
+        return row
+    record_h = (storm_fraction or 0.0) * STORM_S / 3600
+    per_storm = len(p) / storm_fraction if storm_fraction else None
+    t = None if times is None else np.asarray(times, dtype=float)
+    row.gpd = gpd(p, threshold, e_target=e_target, impacts_per_storm=per_storm, times=t, bootstrap=bootstrap, ml=ml)
+    row.headline = headline(p, row.gpd, record_h=record_h)
+    ok = np.array([not any(f in fl for f in RELIABILITY_FLAGS) for fl in flags], dtype=bool)
+    if ok.all():
+        row.clean = row.headline
+    else:
+        pc = p[ok]
+        per = len(pc) / storm_fraction if storm_fraction else None
+        fc = gpd(pc, threshold, e_target=e_target, impacts_per_storm=per, times=None if t is None else t[ok],
+                 bootstrap=bootstrap, ml=ml)
+        row.clean = headline(pc, fc, record_h=record_h)
     return row
-
-
-def format_table(rows: list[ProbeRow], unit: str = "bar") -> str:
-    """The layout of the paper's Tables 4-6."""
-    head = ["Probe", "Peak Nb. #"] + [f"K-Ave {k} ({unit})" for k in K_LIST] + [f"M-Ave {m} ({unit})" for m in M_LIST]
-    w = max([len(head[0])] + [len(r.probe) for r in rows])
-    lines = ["  ".join([head[0].ljust(w)] + [h.rjust(len(h)) for h in head[1:]])]
-    for r in rows:
-        vals = [str(r.count)] + [f"{r.k_ave[k]:.1f}" for k in K_LIST] + [f"{r.m_ave[m]:.1f}" for m in M_LIST]
-        lines.append("  ".join([r.probe.ljust(w)] + [v.rjust(len(h)) for v, h in zip(vals, head[1:])]))
-    return "\n".join(lines)

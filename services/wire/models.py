@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from solver.states import RunState
 
@@ -19,6 +19,13 @@ MAX_RANKS = 1_000_000
 MAX_PROBES = 100_000
 #: an absolute path without NUL, at most PATH_MAX
 Path_ = Annotated[str, Field(max_length=4096, pattern=r"^(/[^\x00]*)?$")]
+
+
+def _inside(rel: str) -> str:
+    """A relative path that stays inside its directory (no ``..`` part)."""
+    if ".." in rel.split("/"):
+        raise ValueError("a relative path without '..' parts")
+    return rel
 
 
 class _Msg(BaseModel):
@@ -156,14 +163,29 @@ class ImpactMsg(_Msg):
     rise_threshold_ship_ms: float | None
 
 
+class Headline(_Msg):
+    """The figures the user came for, per probe (wire 1.4), bar at ship scale. A value that
+    cannot be computed is null and ``why`` names the reason under the value's name."""
+
+    n: int  # impacts outside the warm-up
+    max: float | None
+    p_at_e: float | None  # exceeded by one impact in 1/E (E = StatsMsg.e_target)
+    p_at_e_ci: tuple[float, float] | None  # 90 % bootstrap interval
+    mpm_3h: float | None  # most probable maximum of a 3-hour storm
+    mpm_3h_ci: tuple[float, float] | None
+    convergence: float | None  # relative change of mpm_3h (or p_at_e) when the last quarter of the record was added
+    verdict: str  # e.g. "record 0.02 h of 3 h: not converged (n < 10: no fit)"
+    why: dict[str, str] = {}
+
+
 class StatsRow(_Msg):
     probe: str
     count: int
-    max: float  # [bar, ship scale]
-    k_ave_3: float
+    max: float  # [bar, ship scale]; 0.0 without impacts (Tables 4-6 convention; headline.max is null)
+    k_ave_3: float  # 0.0 when there are fewer than k peaks (Tables 4-6)
     k_ave_5: float
     k_ave_10: float
-    m_ave_3: float
+    m_ave_3: float  # 0.0 when floor(n / m) = 0
     m_ave_5: float
     m_ave_10: float
     gpd_shape: float | None = None
@@ -174,10 +196,20 @@ class StatsRow(_Msg):
     mpm_3h: float | None = None  # most probable 3-hour maximum [bar ship]
     mpm_3h_ci: tuple[float, float] | None = None
     convergence: float | None = None
+    # wire 1.4: the fit's method and its maximum-likelihood cross-check, the headline, the
+    # reliability flag counts and the headline without the flagged impacts
+    gpd_method: Literal["pwm", "ml"] | None = None
+    gpd_shape_ml: float | None = None
+    p_at_e_ml: float | None = None
+    mpm_3h_ml: float | None = None
+    fit_warnings: list[str] = []
+    headline: Headline | None = None
+    flagged: dict[str, int] = {}  # capped, beyond_reliable, beyond_hammer -> impacts (outside the warm-up)
+    clean: Headline | None = None  # without the flagged impacts
 
 
 class StatsMsg(_Msg):
-    """Per-probe statistics of Tables 4-6 (bar, ship scale), about once a second."""
+    """Per-probe statistics of Tables 4-6 and the headline (bar, ship scale), about once a second."""
 
     job: str
     step: int
@@ -188,6 +220,14 @@ class StatsMsg(_Msg):
     final: bool
     impacts: int
     rows: Annotated[list[StatsRow], Field(max_length=MAX_PROBES)]
+    # wire 1.4
+    record_h_ship: float | None = None  # record length after the warm-up [h, ship scale]
+    storm_h: float = 3.0
+    min_fit: int = 10  # impacts below which no GPD is fitted
+    converged_within: float = 0.05
+    warnings: list[str] = []  # run-level (e.g. the weakly-compressible limits passed)
+    #: the final statistics name the report written before them (relative to the job's analytics directory)
+    report: Annotated[str, Field(max_length=4096, pattern=r"^[^/\x00][^\x00]*$"), AfterValidator(_inside)] | None = None
 
 
 MODELS: dict[str, type[_Msg]] = {

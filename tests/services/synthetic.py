@@ -5,6 +5,7 @@ case, hydrostatic offsets, noise, and known triangular impacts, handed to real s
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -36,13 +37,58 @@ def signals(n_steps: int, seed: int = 3, n_impacts: int | None = None) -> tuple[
     return t, p, hits
 
 
-def meta() -> RunMeta:
+def meta(dt: float = DT) -> RunMeta:
     c = CASE
     lim = compressibility.limits(c)
     pos = np.array([p.position for p in c.probes])
     nrm = np.array([p.normal for p in c.probes])
-    return RunMeta(c.resolved_dict(), c.case_hash(), 3, 1000, DT, [p.name for p in c.probes], pos, nrm, 0,
+    return RunMeta(c.resolved_dict(), c.case_hash(), 3, 1000, dt, [p.name for p in c.probes], pos, nrm, 0,
                    {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
+
+
+#: impacts per probe of the many-impact record (probe index -> count); the rest have none
+MANY = {3: 320, 7: 160, 12: 60, 20: 24, 25: 9, 31: 2}
+MANY_DT = 1e-3  # [s, model]
+MANY_SHAPE, MANY_SCALE_BAR = 0.2, 1.0  # the peaks over 1.25 bar (ship scale) are GPD(0.2, 1 bar)
+
+
+def many_impacts(out: Path, seed: int = 5) -> dict[str, dict]:
+    """A ``probes.h5`` with many impacts (``MANY``) of known GPD-distributed peaks, for the
+    headline and the report's figures: noise-free hydrostatic probes plus triangular
+    impacts whose peak falls on a sample, so each impact's P_max is its drawn peak exactly.
+    Returns per probe name: ``peaks`` [bar ship], ``t`` [s model] and ``p_total`` [Pa model]."""
+    from solver.sink import HDF5Sink
+
+    rng = np.random.default_rng(seed)
+    c = CASE
+    lam = c.output.report_scale
+    spacing = 0.35  # [s, model]: far beyond the 1 s ship (0.14 s model) declustering window
+    t_end = c.time.warmup + spacing * (max(MANY.values()) + 2)
+    n = int(round(t_end / MANY_DT)) + 1
+    t = np.arange(n) * MANY_DT
+    surface = min(v[1] for v in c.tank.vertices) + c.water.H
+    z = np.array([p.position[2] for p in c.probes])
+    static = c.fluid.rho0 * c.fluid.g * np.maximum(0.0, surface - z)
+    p = np.tile(static, (n, 1))
+    truth = {}
+    for j, count in MANY.items():
+        slots = rng.choice(max(MANY.values()), size=count, replace=False)
+        tp = np.round((c.time.warmup + spacing * (1 + np.sort(slots)) + rng.uniform(-0.05, 0.05, count)) / MANY_DT)
+        peaks = 1.25 + rng.pareto(1 / MANY_SHAPE, count) * MANY_SCALE_BAR / MANY_SHAPE  # GPD(xi, sigma) = sigma/xi Lomax(1/xi)
+        for k, bar in zip(tp.astype(int), peaks):
+            amp = bar * 1e5 / lam
+            rise, decay = int(rng.integers(4, 15)), int(rng.integers(5, 25))
+            p[k - rise:k + 1, j] += amp * np.linspace(0, 1, rise + 1)
+            p[k:k + decay + 1, j] = static[j] + amp * np.linspace(1, 0, decay + 1)
+        names = c.probes[j].name
+        truth[names] = {"peaks": peaks, "t": tp * MANY_DT, "p_total": peaks * 1e5 / lam + static[j]}
+    sink = HDF5Sink(out)
+    sink.on_start(meta(MANY_DT))
+    for a in range(0, n, 8192):
+        b = slice(a, min(n, a + 8192))
+        sink.on_probes(ProbeBatch(0, np.arange(b.start, b.stop), t[b], p[b], np.zeros((b.stop - b.start, 6))))
+    sink.on_finish({"state": "completed", "steps": n - 1, "simulated_time_s": t[-1], "wall_time_s": 0.0, "epoch": 0})
+    return truth
 
 
 def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256, n_impacts: int | None = None,
