@@ -106,6 +106,7 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("report", help="figures like the paper's and a Markdown summary")
     _add_pot_options(p)
+    p.add_argument("--probes", help="the figures' probes, comma-separated (default: the four most critical)")
     p.set_defaults(func=cmd_report)
 
     p = svc.add_parser("analytics", help="live impact detection and statistics for every job (or one)")
@@ -290,11 +291,16 @@ def cmd_pot(args) -> int:
 
 def cmd_report(args) -> int:
     from services.analytics import report
+    from services.analytics.offline import InputError
 
     def go():
         job = _pot_job(args)
         out = _pot_out(args, "report")
-        path = report.write_report(job, args.input, out, bootstrap=args.bootstrap)
+        probes = [x.strip() for x in args.probes.split(",") if x.strip()] if args.probes else None
+        bad = [x for x in probes or [] if x not in job.info.probes]
+        if bad:
+            raise InputError(f"--probes: no probe {bad[0]!r} in {args.input} (probes: {', '.join(job.info.probes)})")
+        path = report.write_report(job, args.input, out, bootstrap=args.bootstrap, probes=probes)
         print(f"report written to {path}")
         return 0
 

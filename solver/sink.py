@@ -14,6 +14,8 @@ from typing import Protocol
 import h5py
 import numpy as np
 
+from solver import __version__
+
 #: probes.h5 layout version
 PROBES_FORMAT = 1
 
@@ -172,10 +174,13 @@ class HDF5Sink:
             "dims": meta.dims,
             "dt": meta.dt,
             "case_hash": meta.case_hash,
+            "code_version": __version__,
             "scale": "simulated",
             "units": "step [-], time [s], pressure [Pa], motion [m, m, m, deg, deg, deg]",
             **{f"limit_{k}": v for k, v in meta.limits.items()},
         })
+        # the resolved case (what a report's provenance names); a dataset, as it can pass an attribute's 64 KiB
+        f.create_dataset("case", data=json.dumps(case, sort_keys=True), dtype=h5py.string_dtype())
         f["time"].attrs["unit"] = "s"
         f["pressure"].attrs["unit"] = "Pa"
         f.flush()

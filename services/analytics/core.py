@@ -4,6 +4,7 @@ code, same samples -> the same impacts."""
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -15,6 +16,15 @@ from services.wire import models
 from solver import compressibility
 
 BAR = 1e5
+
+
+def _case_json(text) -> dict:
+    """The resolved case a probes.h5 carries (its ``case`` dataset; {} in files before 2026-12)."""
+    try:
+        d = json.loads(text)
+    except (ValueError, TypeError):
+        return {}
+    return d if isinstance(d, dict) else {}
 
 
 @dataclass(frozen=True)
@@ -33,16 +43,19 @@ class RecordInfo:
     dt: float  # [s]
     probe_every: int
     positions: list[tuple[float, float, float]]  # probes in the tank frame [m]
+    case: dict = field(default_factory=dict)  # the resolved case, when the record has it (meta, run.json)
+    case_hash: str = ""
+    code_version: str = ""  # the solver's (run.json); unknown for a recording
 
     @classmethod
     def from_meta(cls, m: models.Meta) -> "RecordInfo":
         zmin = min(v[1] for v in m.tank.section)
         return cls(m.job, [p.name for p in m.probes], [p.position[2] for p in m.probes], m.rho0, m.g,
                    zmin + m.fill_height, m.warmup, m.report_scale, dict(m.limits), m.dt, m.probe_every,
-                   [tuple(p.position) for p in m.probes])
+                   [tuple(p.position) for p in m.probes], dict(m.case), m.case_hash)
 
     @classmethod
-    def from_probes_attrs(cls, name: str, a) -> "RecordInfo":
+    def from_probes_attrs(cls, name: str, a, case_json: str | bytes | None = None) -> "RecordInfo":
         limits = {k[len("limit_"):]: float(v) for k, v in a.items() if k.startswith("limit_")}
         missing = [k for k in ("p_cap", "p_reliable", "p_hammer") if k not in limits]
         if missing:
@@ -50,7 +63,8 @@ class RecordInfo:
         surface = float(a["surface_z"]) if "surface_z" in a else float(a["fill_height"])
         return cls(name, [str(x) for x in a["probe_names"]], [float(p[2]) for p in a["probe_positions"]],
                    float(a["rho0"]), float(a["g"]), surface, float(a["warmup"]), float(a["report_scale"]), limits,
-                   float(a["dt"]), int(a.get("probe_every", 1)), [tuple(map(float, p)) for p in a["probe_positions"]])
+                   float(a["dt"]), int(a.get("probe_every", 1)), [tuple(map(float, p)) for p in a["probe_positions"]],
+                   case=_case_json(case_json), case_hash=str(a.get("case_hash", "")), code_version=str(a.get("code_version", "")))
 
     @property
     def time_scale(self) -> float:

@@ -58,10 +58,11 @@ def _from_h5(path: Path):
         f.close()
         raise InputError(f"{path}: not a probes.h5 (no step/pressure datasets)")
     try:
-        info = RecordInfo.from_probes_attrs(path.parent.name, f.attrs)
+        info = RecordInfo.from_probes_attrs(path.parent.name, f.attrs, f["case"][()] if "case" in f else None)
     except (KeyError, ValueError) as err:
         f.close()
         raise InputError(f"{path}: {err}") from None
+
     n = f["step"].shape[0]
     if n == 0:
         f.close()
@@ -121,17 +122,25 @@ def analyse_record(info: RecordInfo, batches, settings: Settings, probes: list[s
     return job
 
 
+def _run_json(run_dir: Path) -> dict:
+    """The run's run.json ({} when there is none yet, or it cannot be read)."""
+    try:
+        d = json.loads((Path(run_dir) / "run.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return d if isinstance(d, dict) else {}
+
+
 def _run_extremes(where) -> tuple[float | None, float | None]:
     """The run's max |drho/rho| and Mach from the run.json beside its probes.h5 (none for a
     recording, or a run that has not ended: no weakly-compressible check then)."""
     if not isinstance(where, (str, Path)):
         return None, None
     p = Path(where)
-    run_json = (p.parent if p.suffix in (".h5", ".hdf5") else p) / "run.json"
+    s = _run_json(p.parent if p.suffix in (".h5", ".hdf5") else p)
     try:
-        s = json.loads(run_json.read_text())
         return float(s["max_drho"]), float(s["max_mach"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (KeyError, ValueError, TypeError):
         return None, None
 
 

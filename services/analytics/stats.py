@@ -95,6 +95,22 @@ def _valid(fit: tuple[float, float]) -> bool:
     return fit[0] < PWM_SHAPE_LIMIT and fit[1] > 0
 
 
+def bootstrap_fits(x: np.ndarray, method: str, resamples: int, seed: int = 0) -> list[tuple[float, float]]:
+    """(xi, sigma) of the fit ``method`` ("pwm" or "ml") on each resample of the excesses ``x``
+    (resamples without a valid fit left out)."""
+    fitter = _fit if method == "pwm" else _fit_ml
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(resamples):
+        xb = rng.choice(x, size=len(x), replace=True)
+        if np.ptp(xb) == 0:
+            continue
+        fb = fitter(xb)
+        if fb is not None and (method == "ml" or _valid(fb)):
+            out.append(fb)
+    return out
+
+
 def _levels(c, scale, u, e_target, n_storm):
     p_e = u + sps.genpareto.isf(e_target, c, 0.0, scale)
     mpm = u + sps.genpareto.isf(1.0 / n_storm, c, 0.0, scale) if n_storm and n_storm > 1 else None
@@ -138,16 +154,7 @@ def gpd(peaks, threshold: float, *, e_target: float = 0.01, impacts_per_storm: f
     p_e, mpm = _levels(c, scale, threshold, e_target, impacts_per_storm)
     ci_e = ci_m = None
     if bootstrap:
-        rng = np.random.default_rng(seed)
-        est = []
-        for _ in range(bootstrap):
-            xb = rng.choice(x, size=len(x), replace=True)
-            if np.ptp(xb) == 0:
-                continue
-            fb = fitter(xb)
-            if fb is None or (method == "pwm" and not _valid(fb)):
-                continue
-            est.append(_levels(*fb, threshold, e_target, impacts_per_storm))
+        est = [_levels(*fb, threshold, e_target, impacts_per_storm) for fb in bootstrap_fits(x, method, bootstrap, seed)]
         if est:
             e = np.array([a for a, _ in est])
             ci_e = (float(np.quantile(e, 0.05)), float(np.quantile(e, 0.95)))

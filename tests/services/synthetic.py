@@ -37,11 +37,14 @@ def signals(n_steps: int, seed: int = 3, n_impacts: int | None = None) -> tuple[
     return t, p, hits
 
 
-def meta(dt: float = DT) -> RunMeta:
-    c = CASE
+def _xyz(v) -> list[float]:
+    return [0.0, *v] if len(v) == 2 else list(v)  # a 2D case's (y, z) in the tank frame (x = 0)
+
+
+def meta(dt: float = DT, c=CASE) -> RunMeta:
     lim = compressibility.limits(c)
-    pos = np.array([p.position for p in c.probes])
-    nrm = np.array([p.normal for p in c.probes])
+    pos = np.array([_xyz(p.position) for p in c.probes])
+    nrm = np.array([_xyz(p.normal) for p in c.probes])
     return RunMeta(c.resolved_dict(), c.case_hash(), 3, 1000, dt, [p.name for p in c.probes], pos, nrm, 0,
                    {"p_reliable": lim.p_reliable, "p_hammer": lim.p_hammer, "p_cap": lim.p_cap})
 
@@ -52,27 +55,31 @@ MANY_DT = 1e-3  # [s, model]
 MANY_SHAPE, MANY_SCALE_BAR = 0.2, 1.0  # the peaks over 1.25 bar (ship scale) are GPD(0.2, 1 bar)
 
 
-def many_impacts(out: Path, seed: int = 5) -> dict[str, dict]:
+def many_impacts(out: Path, seed: int = 5, case: str | None = None) -> dict[str, dict]:
     """A ``probes.h5`` with many impacts (``MANY``) of known GPD-distributed peaks, for the
     headline and the report's figures: noise-free hydrostatic probes plus triangular
     impacts whose peak falls on a sample, so each impact's P_max is its drawn peak exactly.
-    Returns per probe name: ``peaks`` [bar ship], ``t`` [s model] and ``p_total`` [Pa model]."""
+    Returns per probe name: ``peaks`` [bar ship], ``t`` [s model] and ``p_total`` [Pa model].
+    ``case``: another built-in case's probes and limits (default lng-iw-quick, 3D), the
+    counts of ``MANY`` spread over its probes."""
     from solver.sink import HDF5Sink
 
     rng = np.random.default_rng(seed)
-    c = CASE
+    c = CASE if case is None else load_case(case)
+    many = MANY if case is None else dict(zip(range(0, len(c.probes), max(1, len(c.probes) // len(MANY))),
+                                              MANY.values()))
     lam = c.output.report_scale
     spacing = 0.35  # [s, model]: far beyond the 1 s ship (0.14 s model) declustering window
-    t_end = c.time.warmup + spacing * (max(MANY.values()) + 2)
+    t_end = c.time.warmup + spacing * (max(many.values()) + 2)
     n = int(round(t_end / MANY_DT)) + 1
     t = np.arange(n) * MANY_DT
     surface = min(v[1] for v in c.tank.vertices) + c.water.H
-    z = np.array([p.position[2] for p in c.probes])
+    z = np.array([p.position[-1] for p in c.probes])
     static = c.fluid.rho0 * c.fluid.g * np.maximum(0.0, surface - z)
     p = np.tile(static, (n, 1))
     truth = {}
-    for j, count in MANY.items():
-        slots = rng.choice(max(MANY.values()), size=count, replace=False)
+    for j, count in many.items():
+        slots = rng.choice(max(many.values()), size=count, replace=False)
         tp = np.round((c.time.warmup + spacing * (1 + np.sort(slots)) + rng.uniform(-0.05, 0.05, count)) / MANY_DT)
         peaks = 1.25 + rng.pareto(1 / MANY_SHAPE, count) * MANY_SCALE_BAR / MANY_SHAPE  # GPD(xi, sigma) = sigma/xi Lomax(1/xi)
         for k, bar in zip(tp.astype(int), peaks):
@@ -83,7 +90,7 @@ def many_impacts(out: Path, seed: int = 5) -> dict[str, dict]:
         names = c.probes[j].name
         truth[names] = {"peaks": peaks, "t": tp * MANY_DT, "p_total": peaks * 1e5 / lam + static[j]}
     sink = HDF5Sink(out)
-    sink.on_start(meta(MANY_DT))
+    sink.on_start(meta(MANY_DT, c))
     for a in range(0, n, 8192):
         b = slice(a, min(n, a + 8192))
         sink.on_probes(ProbeBatch(0, np.arange(b.start, b.stop), t[b], p[b], np.zeros((b.stop - b.start, 6))))

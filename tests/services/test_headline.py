@@ -190,3 +190,29 @@ def test_a_run_past_its_weakly_compressible_limits_says_so(tmp_path):
     summary = json.loads((quiet / "run.json").read_text())
     assert (summary["max_drho"] <= 0.01 and summary["max_mach"] <= 0.1) == (summary["warnings"] == []), summary
     assert ("warning: max" in r.stderr) == bool(summary["warnings"])
+
+
+@pytest.mark.parametrize("case", [None, "lng-sw-2d-quick"], ids=["3d-unfolded", "2d-strip"])
+def test_report_on_a_record_with_many_impacts(tmp_path, case):
+    import h5py
+
+    run = tmp_path / "run"
+    first = next(iter(synthetic.many_impacts(run, case=case)))  # the probe with the most impacts
+    r = subprocess.run([SLOSH, "report", str(run), "--bootstrap", "50", "--probes", f"{first}"], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rep = run / "pot" / "report"
+    for name in ("exceedance", "peak-sequences", "peak-vs-rise", "enlarged-impact", "wall-maps", "convergence",
+                 "threshold-stability"):
+        assert (rep / f"{name}.png").stat().st_size > 10_000 and (rep / f"{name}.svg").read_text().startswith("<?xml")
+    md = (rep / "report.md").read_text()
+    with h5py.File(run / "probes.h5", "r") as f:
+        case_hash = f.attrs["case_hash"]
+    for want in ("## Provenance", f"| case hash | {case_hash} |", "| code version | 0.1.0 |", "H_over_dr = ",
+                 "| c0 [m/s, simulated] |", "h of the 3-hour storm", "## Headline", "## The GPD fits", "## Flagged impacts",
+                 "## Tables 4-6 layout", "P(E) PWM / ML", "beyond_reliable"):
+        assert want in md, want
+    for ref in [ln.split("](")[1].rstrip(")") for ln in md.splitlines() if ln.startswith(("![", "([SVG]"))]:
+        assert (rep / ref).exists(), ref
+    bad = subprocess.run([SLOSH, "report", str(run), "--probes", "nope"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--probes: no probe 'nope'" in bad.stderr
