@@ -397,25 +397,36 @@ def _unfold(job) -> np.ndarray:
 
 
 def _unfolded(job, rows, vals, out: Path) -> Path:
+    """3D: the walls unfolded around the probes' centre, against x along the tank; labels
+    spread per row with leader lines. (Not along the section's perimeter: the bulkhead
+    probes, on the end walls, would land on the side-wall probes there.)"""
     s = _unfold(job)
     x = np.array([p[0] for p in job.info.positions]) * job.info.lam
-    fig, axes = plt.subplots(len(vals), 1, figsize=(10, 2.8 * len(vals)), sharex=True)
+    span = max(float(np.ptp(s)), 1e-9)
+    lo, hi = s.min() - 0.05 * span, s.max() + 0.05 * span
+    xs = max(float(np.ptp(x)), 1.0)
+    fig, axes = plt.subplots(len(vals), 1, figsize=(11, 3.0 * len(vals) + 0.6), sharex=True)
     cmap = plt.get_cmap("inferno_r").copy()
     cmap.set_bad("0.8")
     for ax, (v, label, na) in zip(axes, vals):
         v = np.ma.masked_invalid(np.array(v, dtype=float))
         top = float(v.max()) if v.count() and v.max() > 0 else 1.0
-        sc = ax.scatter(s, x, c=v.filled(np.nan), s=120, marker="s", cmap=cmap, norm=Normalize(0.0, top),
-                        edgecolors="k", plotnonfinite=True)
-        fig.colorbar(sc, ax=ax, label=label)
-        for si, xi, r in zip(s, x, rows):
-            ax.annotate(r.probe, (si, xi), fontsize=6, ha="center", va="bottom", xytext=(0, 6),
-                        textcoords="offset points")
-        ax.set_ylabel("x [m, ship]")
+        sc = ax.scatter(s, x, c=v.filled(np.nan), s=90, marker="s", cmap=cmap, norm=Normalize(0.0, top),
+                        edgecolors="k", linewidths=0.5, plotnonfinite=True, zorder=3)
+        fig.colorbar(sc, ax=ax, label=label, pad=0.01)
+        for row in np.unique(np.round(x, 6)):
+            on = np.flatnonzero(np.isclose(x, row))
+            for k, li in zip(on, _spread(s[on], (hi - lo) / 90)):
+                ax.annotate(rows[k].probe, (s[k], x[k]), xytext=(li, x[k] + 0.09 * xs), textcoords="data",
+                            rotation=90, ha="center", va="bottom", fontsize=5.5,
+                            arrowprops={"arrowstyle": "-", "lw": 0.3, "color": "0.5"})
+        ax.set_ylim(x.min() - 0.1 * xs, x.max() + 0.45 * xs)
+        ax.set_ylabel("x along the tank [m, ship]")
         if na is not None and v.mask.any():
             ax.text(1.0, 1.02, f"grey: n/a ({na})", transform=ax.transAxes, ha="right", fontsize=7)
+    axes[-1].set_xlim(lo, hi)
     axes[-1].set_xlabel("along the walls, unfolded around the section [m, ship scale]")
-    axes[0].set_title("Impacts on the unfolded tank walls (ship scale)")
+    fig.suptitle("Impacts on the unfolded tank walls (ship scale)")
     fig.tight_layout()
     return _save(fig, out / "wall-maps.png")
 
