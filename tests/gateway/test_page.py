@@ -19,6 +19,7 @@ from services import stack
 from services.analytics import headline
 from services.wire.models import StatsMsg
 from tests.gateway.test_api import OP, call, start_gateway
+from tests.services import synthetic
 from tests.services.conftest import free_port
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
@@ -94,7 +95,7 @@ def test_jobs_page_submit_watch_pause(tmp_path):
 
         # the statistics of the record so far (the offline engine writes them where the live service would)
         r = subprocess.run([str(Path(sys.executable).parent / "slosh"), "pot", str(tmp_path / "jobs" / jid), "--threshold",
-                            "0.002bar", "--bootstrap", "0", "--out", str(tmp_path / "jobs" / jid / "analytics")],
+                            "0.05bar", "--bootstrap", "0", "--out", str(tmp_path / "jobs" / jid / "analytics")],
                            capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         st = json.loads((tmp_path / "jobs" / jid / "analytics" / "stats.json").read_text())
@@ -106,22 +107,29 @@ def test_jobs_page_submit_watch_pause(tmp_path):
             "return [...t.rows].slice(1).map((r) => [...r.cells].map((c) => c.textContent));", jid)
         assert [c[0] for c in cells] == [r["probe"] for r in st["rows"]]
         assert [int(c[1]) for c in cells] == [r["count"] for r in st["rows"]]
-        # the headline: the page's cells are the shared formatter's cells of the gateway's
-        # statistics, and those are what `slosh pot` computes on the same record
-        msg = stack.fetch_stats(lambda path: call(base, "GET", path)[1], jid)
-        page = d.execute_script(
-            "const t = document.querySelector(`tr[data-stats-for='${arguments[0]}'] table.headline-table`);"
-            "return [[...t.rows[0].cells].map((c) => c.textContent),"
-            "        ...[...t.rows].slice(1).map((r) => [...r.cells].map((c) => c.textContent))];", jid)
-        rows, _empty = headline.shown(msg)
-        assert rows, "no probe with impacts at 0.002 bar: nothing to compare"
-        assert page == [headline.columns(msg)] + [headline.cells(r, msg) for r in rows]
-        pot = subprocess.run([str(Path(sys.executable).parent / "slosh"), "pot", str(tmp_path / "jobs" / jid), "--threshold",
-                              "0.002bar", "--bootstrap", "0", "--format", "json", "--out", str(tmp_path / "pot")],
+        # the headline on a record with many impacts (the synthetic one of the analytics tests,
+        # analysed into this job's analytics directory): the page's cells are the shared
+        # formatter's cells of the gateway's statistics, and those are what `slosh pot` prints
+        many = tmp_path / "many"
+        synthetic.many_impacts(many)
+        pot = subprocess.run([str(Path(sys.executable).parent / "slosh"), "pot", str(many), "--bootstrap", "100",
+                              "--format", "json", "--out", str(tmp_path / "jobs" / jid / "analytics")],
                              capture_output=True, text=True)
         assert pot.returncode == 0, pot.stderr
         mine = StatsMsg.model_validate_json(pot.stdout)
-        assert [r.headline for r in mine.rows] == [r.headline for r in msg.rows]
+        msg = stack.fetch_stats(lambda path: call(base, "GET", path)[1], jid)
+        assert msg == mine
+        rows, empty = headline.shown(msg)
+        want = [headline.columns(msg)] + [headline.cells(r, msg) for r in rows]
+        read = ("const t = document.querySelector(`tr[data-stats-for='${arguments[0]}'] table.headline-table`);"
+                "return t && [[...t.rows[0].cells].map((c) => c.textContent),"
+                "             ...[...t.rows].slice(1).map((r) => [...r.cells].map((c) => c.textContent))];")
+        until(lambda: d.execute_script(read, jid) == want, 20, "the page's headline to equal the shared formatter's")
+        assert len(rows) == 6 and any(r.headline.p_at_e is not None for r in rows)
+        clean = d.execute_script(read.replace("headline-table", "headline-clean"), jid)
+        assert clean[1:] == [headline.cells(r, msg, clean=True) for r in rows if any(r.flagged.values())]
+        assert d.find_element(By.CSS_SELECTOR, f'tr[data-stats-for="{jid}"] .no-impacts').text == \
+            f"no impacts: {', '.join(empty)}"
         if os.environ.get("SLOSH_SCREENSHOT"):
             d.save_screenshot(os.environ["SLOSH_SCREENSHOT"])
 
