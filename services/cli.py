@@ -87,7 +87,8 @@ def add_service_commands(sub: argparse._SubParsersAction) -> None:
     mc = sub.add_parser("mcap", help="recordings: verify, export, fill").add_subparsers(dest="mcap", required=True)
     p = mc.add_parser("verify", help="per stream: messages, sequence range, gaps, duplicates; salvages unfinished files")
     p.add_argument("files", nargs="+", type=Path, help="segments or a job's recording directory")
-    p.add_argument("--against", type=Path, metavar="PROBES_H5", help="also compare every probe sample with probes.h5")
+    p.add_argument("--against", type=Path, metavar="PROBES_H5",
+                   help="also compare every probe sample with probes.h5 (or a run directory's probes.h5)")
     p.set_defaults(func=cmd_verify)
     p = mc.add_parser("export", help="probe samples (epoch rule applied) to probes.h5 layout or CSV")
     p.add_argument("files", nargs="+", type=Path)
@@ -492,7 +493,13 @@ def cmd_verify(args) -> int:
     from services import verify
 
     def go():
-        rep = verify.verify(args.files, args.against)
+        against = args.against
+        if against is not None and against.is_dir():
+            against = against / "probes.h5"
+        if against is not None and not against.is_file():
+            print(f"error: --against {args.against}: no probes.h5 there", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        rep = verify.verify(args.files, against)
         print(verify.format_report(rep))
         return 0 if rep.ok else EXIT_INCOMPLETE
 

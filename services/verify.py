@@ -148,8 +148,8 @@ def verify(paths: list[Path], against: Path | None = None) -> VerifyReport:
     if final is not None:
         ends.append((int(final["steps"]), final["state"]))
     last = max([int(rows.step[-1])] if len(rows.step) else [-1])
-    if ends:
-        last = max(last, max(s for s, _ in ends))
+    if ends:  # a failed run stopped at the step that diverged, whose state it does not sample
+        last = max(last, max(s - (state == "failed") for s, state in ends))
     expected = np.arange(0, last + 1, meta.probe_every)
     if ends and ends[-1][1] == "completed":
         expected = np.union1d(expected, [ends[-1][0]])

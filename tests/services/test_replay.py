@@ -201,3 +201,22 @@ def test_verify_of_a_segment_cut_in_half_says_what_is_missing(stack, recording, 
     assert r.returncode == 1 and "TORN:" in r.stdout, r.stdout
     r = stack.run("mcap", "verify", str(job_dir), "--against", str(out / "probes.h5"))
     assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout
+
+
+def test_verify_of_a_diverged_run_is_complete(stack, tmp_path):
+    """A run that diverges stops at the step that diverged, which it does not sample: its
+    recording holds every sample there is (soak run 3 found verify asking for that step)."""
+    rec_dir = tmp_path / "rec"
+    stack.recorder(rec_dir)
+    out = tmp_path / "run"
+    r = stack.run("run", "dam-break-2d", "--set", "limits.max_drho=0.002", "--out", str(out), "--quiet", "--threads",
+                  "1", "--stream", "--job", "bad", "--connect", stack.endpoint)
+    assert r.returncode != 0 and "limits.max_drho" in r.stderr, r.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert run["state"] == "failed" and run["failure"] == "diverged"
+    wait_closed(rec_dir / "bad")
+    with h5py.File(out / "probes.h5", "r") as f:
+        assert int(f["step"][-1]) == run["steps"] - 1
+    r = stack.run("mcap", "verify", str(rec_dir / "bad"), "--against", str(out / "probes.h5"))
+    assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout
+    assert f"the run ended failed at step {run['steps']}" in r.stdout
