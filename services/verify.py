@@ -82,7 +82,7 @@ class VerifyReport:
 
 
 def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: dict | None = None,
-             ends: list | None = None):
+             ends: list | None = None, extremes: dict | None = None):
     probe, motion = [], []
     for rec in iter_recording(paths, files):
         if rec.epoch != FILL_EPOCH and streams is not None:
@@ -98,10 +98,13 @@ def _collect(paths: list[Path], files: list[FileReport] | None = None, streams: 
         elif rec.stream == "motion":
             d = proto.decode_motion(rec.data)
             motion.append((np.full(len(d["step"]), rec.epoch), d["step"], d["time"], d["dof"]))
-        elif rec.stream == "status" and ends is not None:
+        elif rec.stream == "status" and (ends is not None or extremes is not None):
             st = wire.models.Status.decode(rec.data)
-            if st.state.value != "running":
+            if st.state.value != "running" and ends is not None:
                 ends.append((st.step, st.state.value))
+            if extremes is not None:  # the run's max |drho/rho| and Mach (running maxima in each status)
+                for k in ("max_drho", "max_mach"):
+                    extremes[k] = max(extremes.get(k, 0.0), getattr(st, k))
     return probe, motion
 
 
@@ -122,8 +125,8 @@ def _latest(parts: list[tuple], width: int) -> tuple[np.ndarray, ...]:
             int((~first & ~same & (rank >= 0)).sum()), int((rank[first] == -1).sum()))
 
 
-def probe_rows(paths: list[Path], files=None, streams=None, ends=None) -> Rows:
-    probe, motion = _collect(paths, files, streams, ends)
+def probe_rows(paths: list[Path], files=None, streams=None, ends=None, extremes=None) -> Rows:
+    probe, motion = _collect(paths, files, streams, ends, extremes)
     step, _r, t, p, dup, sup, filled = _latest(probe, 0 if not probe else probe[0][3].shape[1])
     mstep, _mr, _mt, m, *_ = _latest(motion, 6)
     mot = np.full((len(step), 6), np.nan)

@@ -299,6 +299,9 @@ class Runner:
         except Diverged as err:
             state, reason = RunState.FAILED, str(err)
             self.failure = "diverged"
+            if err.diagnostics is not None:  # the diverged state's max |drho/rho| and Mach are the run's too
+                self.loop["max_mach"] = max(self.max_mach, err.diagnostics.max_mach)
+                self.loop["max_drho"] = max(self.max_drho, err.diagnostics.max_drho)
         wall = time.perf_counter() - t_start
         if self.comm is not None:
             wall = self.comm.allreduce(wall, op=_mpi_max())

@@ -43,7 +43,12 @@ SHIFT_MACH_MAX = 0.1
 
 
 class Diverged(RuntimeError):
-    """The run left the range where its results mean anything; the message says why."""
+    """The run left the range where its results mean anything; the message says why.
+    ``diagnostics``: the state's, when they could be computed (not for a non-finite state)."""
+
+    def __init__(self, message: str, diagnostics: "Diagnostics | None" = None):
+        super().__init__(message)
+        self.diagnostics = diagnostics
 
 
 @dataclass
@@ -413,10 +418,10 @@ class Simulation:
         d = Diagnostics(self.step, self.t, sv, self.global_sum(float(p.mass.sum())), ke, self.case.fluid.g * mz,
                         umax / self.prm.c0, dmax, int(nout))
         if nout:
-            raise Diverged(f"{nout} particle(s) escaped the tank at step {self.step} (t = {self.t:.6g} s)")
+            raise Diverged(f"{nout} particle(s) escaped the tank at step {self.step} (t = {self.t:.6g} s)", d)
         if dmax > self.case.limits.max_drho:
             raise Diverged(f"max |drho/rho| = {dmax:.3g} passed limits.max_drho = {self.case.limits.max_drho:g} "
-                           f"at step {self.step} (t = {self.t:.6g} s)")
+                           f"at step {self.step} (t = {self.t:.6g} s)", d)
         return d
 
     def mean_neighbours(self) -> float:

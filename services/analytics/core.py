@@ -45,7 +45,9 @@ class RecordInfo:
     positions: list[tuple[float, float, float]]  # probes in the tank frame [m]
     case: dict = field(default_factory=dict)  # the resolved case, when the record has it (meta, run.json)
     case_hash: str = ""
-    code_version: str = ""  # the solver's (run.json); unknown for a recording
+    code_version: str = ""  # the solver's (probes.h5)
+    #: the run's max |drho/rho| and Mach number (run.json, or a recording's status messages)
+    extremes: tuple[float | None, float | None] = (None, None)
 
     @classmethod
     def from_meta(cls, m: models.Meta) -> "RecordInfo":

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 from dataclasses import asdict
@@ -59,6 +60,7 @@ def _from_h5(path: Path):
         raise InputError(f"{path}: not a probes.h5 (no step/pressure datasets)")
     try:
         info = RecordInfo.from_probes_attrs(path.parent.name, f.attrs, f["case"][()] if "case" in f else None)
+        info = dataclasses.replace(info, extremes=_run_extremes(path.parent))
     except (KeyError, ValueError) as err:
         f.close()
         raise InputError(f"{path}: {err}") from None
@@ -80,14 +82,15 @@ def _from_h5(path: Path):
 def _from_mcap(paths: list[Path]):
     from services.verify import probe_rows  # the restart rule over the whole recording
 
+    extremes: dict = {}
     try:
         meta = read_meta(paths)
-        rows = probe_rows(segments(paths))
+        rows = probe_rows(segments(paths), extremes=extremes)
     except RecordingError as err:
         raise InputError(str(err)) from None
     if len(rows.step) == 0:
         raise InputError(f"{paths[0]}: the recording has no probe samples")
-    info = RecordInfo.from_meta(meta)
+    info = dataclasses.replace(RecordInfo.from_meta(meta), extremes=(extremes.get("max_drho"), extremes.get("max_mach")))
 
     def batches():
         for a in range(0, len(rows.step), CHUNK):
@@ -113,7 +116,7 @@ def analyse_record(info: RecordInfo, batches, settings: Settings, probes: list[s
         job = JobAnalysis(info, settings)
     except ValueError as err:
         raise InputError(str(err)) from None
-    job.observe(*_run_extremes(where))
+    job.observe(*info.extremes)
     for step, t, p, epoch in batches:
         job.feed(step, t, p, epoch)
         if progress is not None:
@@ -131,13 +134,10 @@ def _run_json(run_dir: Path) -> dict:
     return d if isinstance(d, dict) else {}
 
 
-def _run_extremes(where) -> tuple[float | None, float | None]:
-    """The run's max |drho/rho| and Mach from the run.json beside its probes.h5 (none for a
-    recording, or a run that has not ended: no weakly-compressible check then)."""
-    if not isinstance(where, (str, Path)):
-        return None, None
-    p = Path(where)
-    s = _run_json(p.parent if p.suffix in (".h5", ".hdf5") else p)
+def _run_extremes(run_dir: Path) -> tuple[float | None, float | None]:
+    """The run's max |drho/rho| and Mach from its run.json (none for a run that has not ended:
+    no weakly-compressible check then)."""
+    s = _run_json(run_dir)
     try:
         return float(s["max_drho"]), float(s["max_mach"])
     except (KeyError, ValueError, TypeError):

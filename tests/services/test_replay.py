@@ -172,7 +172,9 @@ def test_pot_on_a_recording_equals_pot_on_probes_h5(stack, recording, tmp_path):
     a = stack.run("pot", str(job_dir), *args, "--format", "json", "--out", str(tmp_path / "a"))
     b = stack.run("pot", str(out), *args, "--format", "json", "--out", str(tmp_path / "b"))
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
-    assert a.stdout == b.stdout and sum(r["count"] for r in json.loads(a.stdout)) > 0
+    ja, jb = json.loads(a.stdout), json.loads(b.stdout)
+    assert ja.pop("job") == "orig" and jb.pop("job") == "run"  # the recording's job id, the run directory's name
+    assert ja == jb and sum(r["count"] for r in ja["rows"]) > 0
     assert (tmp_path / "a" / "impacts.csv").read_text().splitlines()[1:] == \
         (tmp_path / "b" / "impacts.csv").read_text().splitlines()[1:]
     r = stack.run("pot", str(out), "--probe", "nowhere")
@@ -209,8 +211,8 @@ def test_verify_of_a_diverged_run_is_complete(stack, tmp_path):
     rec_dir = tmp_path / "rec"
     stack.recorder(rec_dir)
     out = tmp_path / "run"
-    r = stack.run("run", "dam-break-2d", "--set", "limits.max_drho=0.002", "--out", str(out), "--quiet", "--threads",
-                  "1", "--stream", "--job", "bad", "--connect", stack.endpoint)
+    r = stack.run("run", "dam-break-2d", "--set", "limits.max_drho=0.002", "--set", "limits.wc_drho=1e-6", "--out",
+                  str(out), "--quiet", "--threads", "1", "--stream", "--job", "bad", "--connect", stack.endpoint)
     assert r.returncode != 0 and "limits.max_drho" in r.stderr, r.stderr
     run = json.loads((out / "run.json").read_text())
     assert run["state"] == "failed" and run["failure"] == "diverged"
@@ -220,3 +222,8 @@ def test_verify_of_a_diverged_run_is_complete(stack, tmp_path):
     r = stack.run("mcap", "verify", str(rec_dir / "bad"), "--against", str(out / "probes.h5"))
     assert r.returncode == 0 and "every sample exactly once" in r.stdout, r.stdout
     assert f"the run ended failed at step {run['steps']}" in r.stdout
+    # the run's weakly-compressible warning reaches `slosh pot` from the recording's status
+    # messages as from the run's run.json
+    pots = [json.loads(stack.run("pot", str(src), "--threshold", "1Pa", "--bootstrap", "0", "--format", "json", "--out",
+                                 str(tmp_path / name)).stdout) for name, src in (("a", rec_dir / "bad"), ("b", out))]
+    assert pots[0]["warnings"] == pots[1]["warnings"] == run["warnings"] and "limits.wc_drho" in run["warnings"][0]
