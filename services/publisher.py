@@ -37,6 +37,7 @@ from services import signing, wire
 from services.wire import models, proto
 from services.wire.envelope import MAX_MESSAGE_BYTES, Envelope
 from services.zsession import DEFAULT_ENDPOINT, Credentials, ServiceError, open_session
+from solver import __version__
 from solver.case import Tank, tank_vertices
 from solver.geometry import polygon_ccw
 from solver.sink import ProbeBatch, RunMeta, Snapshot, Status
@@ -295,7 +296,7 @@ def meta_message(meta: RunMeta, job: str, opts: StreamOptions) -> models.Meta:
                 for n, p, q, z in zip(meta.probe_names, meta.probe_positions.tolist(), meta.probe_normals.tolist(),
                                       meta.probe_sizes.tolist())],
         limits=meta.limits, probe_reading=c["output"].get("probe_reading", "shepard"), rho0=c["fluid"]["rho0"], g=c["fluid"]["g"], fill_height=fill,
-        out_dir=opts.out_dir, host=socket.gethostname(), started_ns=time.time_ns())
+        out_dir=opts.out_dir, host=socket.gethostname(), started_ns=time.time_ns(), code_version=__version__)
 
 
 def status_message(st: Status, sink: ZenohSink) -> models.Status:

@@ -54,7 +54,7 @@ class RecordInfo:
         zmin = min(v[1] for v in m.tank.section)
         return cls(m.job, [p.name for p in m.probes], [p.position[2] for p in m.probes], m.rho0, m.g,
                    zmin + m.fill_height, m.warmup, m.report_scale, dict(m.limits), m.dt, m.probe_every,
-                   [tuple(p.position) for p in m.probes], dict(m.case), m.case_hash)
+                   [tuple(p.position) for p in m.probes], dict(m.case), m.case_hash, m.code_version)
 
     @classmethod
     def from_probes_attrs(cls, name: str, a, case_json: str | bytes | None = None) -> "RecordInfo":

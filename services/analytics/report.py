@@ -129,12 +129,12 @@ def fig_exceedance(job, rows, probes, out: Path, msg) -> Path:
                 ax.axhline(e_storm, color="C2", ls=":", lw=0.8)
         lo = min([e.min() if len(e) else 1.0, e_t] + ([e_storm] if g is not None and e_storm else [])) / 3
         ax.set_ylim(max(lo, 1e-7), 1.0)
-        ax.set_xlim(left=thr * 0.95)
+        ax.set_xlim(thr * 0.95, max(ax.get_xlim()[1], float(p.max()) * 1.15 if len(p) else thr * 1.5))
         ax.set_title(name)
         ax.set_xlabel("P_max [bar, ship scale]")
         ax.set_ylabel("probability of exceedance E")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper right" if g is not None else "lower left")
     fig.suptitle(f"Probability of exceedance per impact, peaks over {thr:g} bar (ship scale)")
     fig.tight_layout()
     return _save(fig, out / "exceedance.png")
@@ -379,7 +379,7 @@ def _strip(job, rows, vals, poly, out: Path) -> Path:
                         fontsize=7, arrowprops={"arrowstyle": "-", "lw": 0.4, "color": "0.4"}, annotation_clip=False)
     bottom.set_xlim(lo, hi)
     bottom.set_xlabel("along the section's perimeter, counter-clockwise from its first vertex [m, ship scale]; "
-                      "vertical lines: the corners", labelpad=58)
+                      "dashed: the corners", labelpad=58)
     fig.suptitle("Impacts along the tank walls (2D section, ship scale)", y=1.0)
     fig.tight_layout()
     return _save(fig, out / "wall-maps.png")

@@ -84,6 +84,7 @@ class Meta(_Msg):
     out_dir: Path_  # where the solver writes probes.h5 (the ground truth) on its host
     host: Annotated[str, Field(max_length=255)]
     started_ns: int
+    code_version: Annotated[str, Field(max_length=64)] = ""  # the solver's version (wire 1.4; "" before)
 
 
 class Status(_Msg):
