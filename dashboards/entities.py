@@ -198,9 +198,8 @@ def log_stats(rec, meta: models.Meta, m: models.StatsMsg) -> None:
     rec.log("impacts/counts", rr.BarChart(counts), static=True)
     rec.log("impacts/k_ave_3", rr.BarChart(np.array([r.k_ave_3 for r in m.rows])), static=True)
     reading = "the wall's load" if meta.probe_reading == "wall-load" else "particle pressures (Shepard)"
-    notes = list(m.warnings) + [f"{r.probe}: {w}" for r in m.rows for w in r.fit_warnings]
     text = (f"{headline.summary_line(m)}; probes read {reading}.\n\n" + headline.markdown(m)
-            + "".join(f"\n\n**warning:** {n}" for n in notes))
+            + "".join(f"\n\n**warning:** {n}" for n in headline.notes(m)))
     rec.log("impacts/table", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
 

@@ -271,14 +271,10 @@ def cmd_pot(args) -> int:
         rows = job.rows(bootstrap=args.bootstrap)
         out = _pot_out(args)
         replaced = (out / "stats.json").exists()
-        offline.write_outputs(job, out, rows)
-        msg = job.stats_msg(job.info.name, rows, final=True)
+        msg = offline.write_outputs(job, out, rows)
         shown = args.probe or None
         if args.format == "table":
-            print(headline.table(msg, shown))
-            print()
-            print("Tables 4-6 layout (bar, ship scale):")
-            print(headline.tables_4_6(msg, shown))
+            print(headline.text(msg, shown))
         elif args.format == "csv":
             print(headline.as_csv(msg, shown), end="")
         else:

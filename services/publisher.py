@@ -257,7 +257,6 @@ class ZenohSink:
         self.session.close()
         self.session = None
 
-
     def _linger(self) -> None:
         """Stay reachable ``linger`` s after the run, so that late subscribers recover its last
         messages from the caches. A router that is away now (being restarted) is waited for

@@ -247,7 +247,7 @@ def results(data: Path, job: str, timeout: float = 180.0) -> str:
         time.sleep(1.0)
     out = []
     if st is not None:
-        out += [headline.table(st), "", "Tables 4-6 layout (bar, ship scale):", headline.tables_4_6(st)]
+        out.append(headline.text(st))
         if not st.final:
             out.append(f"(statistics so far: the analytics service did not finish within {timeout:g} s)")
     else:

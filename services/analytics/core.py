@@ -146,7 +146,9 @@ class JobAnalysis:
 
     def peaks(self, probe: str) -> tuple[np.ndarray, np.ndarray]:
         """Peaks [bar ship] and peak times [s] of the probe's impacts outside the warm-up."""
-        sel = self.selected(probe)
+        return self._peaks(self.selected(probe))
+
+    def _peaks(self, sel: list[Impact]) -> tuple[np.ndarray, np.ndarray]:
         return (np.array([self.info.to_bar_ship(i.p_max) for i in sel]), np.array([i.t_peak for i in sel]))
 
     @property
@@ -162,8 +164,8 @@ class JobAnalysis:
         out = []
         for name in self.info.probes:
             sel = self.selected(name)
-            p = np.array([self.info.to_bar_ship(i.p_max) for i in sel])
-            out.append(stats.probe_row(name, p, threshold=thr, times=np.array([i.t_peak for i in sel]),
+            p, t = self._peaks(sel)
+            out.append(stats.probe_row(name, p, threshold=thr, times=t,
                                        storm_fraction=frac, bootstrap=bootstrap, e_target=self.settings.e_target,
                                        flags=[i.flags for i in sel], ml=ml))
         return out

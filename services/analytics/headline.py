@@ -13,11 +13,11 @@ import io
 import json
 import math
 
-from services.wire.models import Headline, StatsMsg, StatsRow
+from services.wire.models import RELIABILITY_FLAGS as FLAGS, Headline, StatsMsg, StatsRow
 
 TABLE_FOOTNOTE = ("0.0 in K-Ave k / M-Ave m: fewer peaks than the column needs (k, or m for one peak in the "
                   "top 1/m), the convention of the paper's Tables 4-6")
-FLAGS = ("beyond_reliable", "beyond_hammer", "capped")
+T46_KEYS = ("k_ave_3", "k_ave_5", "k_ave_10", "m_ave_3", "m_ave_5", "m_ave_10")
 
 
 def columns(msg: StatsMsg) -> list[str]:
@@ -53,9 +53,9 @@ def cells(row: StatsRow, msg: StatsMsg, clean: bool = False) -> list[str]:
             _with_ci(h, "p_at_e"), _with_ci(h, "mpm_3h"), conv, flagged, h.verdict]
 
 
-def _grid(head: list[str], body: list[list[str]]) -> str:
+def _grid(head: list[str], body: list[list[str]], right=frozenset({1, 2, 5})) -> str:
+    """Columns padded to their widest cell; those in ``right`` right-aligned."""
     w = [max(len(r[i]) for r in [head] + body) for i in range(len(head))]
-    right = {1, 2, 5}
     fmt = lambda r: "  ".join(c.rjust(w[i]) if i in right else c.ljust(w[i]) for i, c in enumerate(r)).rstrip()  # noqa: E731
     return "\n".join([fmt(head)] + [fmt(r) for r in body])
 
@@ -66,10 +66,23 @@ def summary_line(msg: StatsMsg) -> str:
             f"scale; warm-up {msg.warmup:g} s (simulated) excluded{'' if msg.final else '; so far'}")
 
 
+def _chosen(msg: StatsMsg, probes: list[str] | None) -> list[StatsRow]:
+    return [r for r in msg.rows if not probes or r.probe in probes]
+
+
+def _with_flags(rows: list[StatsRow]) -> list[StatsRow]:
+    return [r for r in rows if any(r.flagged.get(f) for f in FLAGS)]
+
+
+def notes(msg: StatsMsg) -> list[str]:
+    """The run's warnings, then each probe's fit warnings."""
+    return list(msg.warnings) + [f"{r.probe}: {w}" for r in msg.rows for w in r.fit_warnings]
+
+
 def shown(msg: StatsMsg, probes: list[str] | None = None) -> tuple[list[StatsRow], list[str]]:
     """The rows the headline lists (the chosen probes with impacts) and the names of the
     probes without impacts (one line instead of a row each)."""
-    rows = [r for r in msg.rows if not probes or r.probe in probes]
+    rows = _chosen(msg, probes)
     return [r for r in rows if r.count], [r.probe for r in rows if not r.count]
 
 
@@ -81,25 +94,26 @@ def table(msg: StatsMsg, probes: list[str] | None = None) -> str:
         out.append(_grid(columns(msg), [cells(r, msg) for r in rows]))
     if empty:
         out.append(f"no impacts: {', '.join(empty)}")
-    flagged = [r for r in rows if any(r.flagged.get(f) for f in FLAGS)]
+    flagged = _with_flags(rows)
     if flagged:
         out += ["", "without the flagged impacts (reliability limits, Table 3):",
                 _grid(columns(msg), [cells(r, msg, clean=True) for r in flagged])]
-    notes = list(msg.warnings) + [f"{r.probe}: {w}" for r in rows for w in r.fit_warnings]
-    if notes:
-        out += [""] + [f"warning: {n}" for n in notes]
+    shown_notes = list(msg.warnings) + [f"{r.probe}: {w}" for r in rows for w in r.fit_warnings]
+    if shown_notes:
+        out += [""] + [f"warning: {n}" for n in shown_notes]
     return "\n".join(out)
 
 
 def tables_4_6(msg: StatsMsg, probes: list[str] | None = None) -> str:
     """The paper's Tables 4-6 layout, footnoted."""
     head = ["Probe", "Peak Nb. #"] + [f"K-Ave {k} (bar)" for k in (3, 5, 10)] + [f"M-Ave {m} (bar)" for m in (3, 5, 10)]
-    body = [[r.probe, str(r.count)] + [f"{getattr(r, k):.1f}" for k in
-                                       ("k_ave_3", "k_ave_5", "k_ave_10", "m_ave_3", "m_ave_5", "m_ave_10")]
-            for r in msg.rows if not probes or r.probe in probes]
-    w = [max(len(x[i]) for x in [head] + body) for i in range(len(head))]
-    lines = ["  ".join(c.ljust(w[0]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(x)) for x in [head] + body]
-    return "\n".join(lines + [f"({TABLE_FOOTNOTE})"])
+    body = [[r.probe, str(r.count)] + [f"{getattr(r, k):.1f}" for k in T46_KEYS] for r in _chosen(msg, probes)]
+    return _grid(head, body, right=range(1, len(head))) + f"\n({TABLE_FOOTNOTE})"
+
+
+def text(msg: StatsMsg, probes: list[str] | None = None) -> str:
+    """What a terminal shows at the end: the headline, then the Tables 4-6 layout."""
+    return "\n".join([table(msg, probes), "", "Tables 4-6 layout (bar, ship scale):", tables_4_6(msg, probes)])
 
 
 def markdown(msg: StatsMsg) -> str:
@@ -112,7 +126,7 @@ def markdown(msg: StatsMsg) -> str:
     lines = grid([cells(r, msg) for r in rows])
     if empty:
         lines += ["", f"no impacts: {', '.join(empty)}"]
-    flagged = [r for r in rows if any(r.flagged.get(f) for f in FLAGS)]
+    flagged = _with_flags(rows)
     if flagged:
         lines += ["", "Without the flagged impacts:", ""] + grid([cells(r, msg, clean=True) for r in flagged])
     return "\n".join(lines)
@@ -121,7 +135,7 @@ def markdown(msg: StatsMsg) -> str:
 def as_json(msg: StatsMsg, probes: list[str] | None = None) -> str:
     """The rows with nulls for what cannot be computed, each with its reason (``why``)."""
     return json.dumps({k: v for k, v in msg.model_dump(mode="json").items() if k != "rows"}
-                      | {"rows": [r.model_dump(mode="json") for r in msg.rows if not probes or r.probe in probes]},
+                      | {"rows": [r.model_dump(mode="json") for r in _chosen(msg, probes)]},
                       indent=1)
 
 
@@ -135,9 +149,7 @@ def as_csv(msg: StatsMsg, probes: list[str] | None = None) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_KEYS)
-    for r in msg.rows:
-        if probes and r.probe not in probes:
-            continue
+    for r in _chosen(msg, probes):
         h = r.headline
         ci = lambda k: (None, None) if h is None or getattr(h, k) is None else getattr(h, k)  # noqa: E731
         g = lambda k: None if h is None else getattr(h, k)  # noqa: E731
@@ -145,7 +157,7 @@ def as_csv(msg: StatsMsg, probes: list[str] | None = None) -> str:
                 "p_at_e_hi": ci("p_at_e_ci")[1], "mpm_3h": g("mpm_3h"), "mpm_3h_lo": ci("mpm_3h_ci")[0],
                 "mpm_3h_hi": ci("mpm_3h_ci")[1], "convergence": g("convergence"), "verdict": g("verdict"),
                 **{f: r.flagged.get(f, 0) for f in FLAGS}, "count": r.count,
-                **{k: getattr(r, k) for k in ("k_ave_3", "k_ave_5", "k_ave_10", "m_ave_3", "m_ave_5", "m_ave_10")},
+                **{k: getattr(r, k) for k in T46_KEYS},
                 "why": "; ".join(f"{k}: {v}" for k, v in (h.why.items() if h else []))}
         w.writerow(["" if vals[k] is None else (f"{vals[k]:.6g}" if isinstance(vals[k], float) else vals[k])
                     for k in CSV_KEYS])

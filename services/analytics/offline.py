@@ -144,7 +144,8 @@ def _run_extremes(run_dir: Path) -> tuple[float | None, float | None]:
         return None, None
 
 
-def write_outputs(job: JobAnalysis, out: Path, rows, report: str | None = None) -> None:
+def write_outputs(job: JobAnalysis, out: Path, rows, report: str | None = None):
+    """``impacts.csv`` and ``stats.json`` (the final ``slosh.v1.Stats``, returned) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "impacts.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -158,6 +159,7 @@ def write_outputs(job: JobAnalysis, out: Path, rows, report: str | None = None) 
             w.writerow([d[k] for k in keys])
     msg = job.stats_msg(job.info.name, rows, final=True, report=report)
     (out / "stats.json").write_text(msg.model_dump_json(indent=1) + "\n")
+    return msg
 
 
 __all__ = ["InputError", "analyse", "open_record", "parse_pressure", "write_outputs"]

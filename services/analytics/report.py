@@ -40,17 +40,12 @@ from services.analytics import headline, stats  # noqa: E402
 from services.analytics.core import BAR, JobAnalysis  # noqa: E402
 from services.analytics.offline import open_record  # noqa: E402
 
-FLAG_STYLE = {"marker": "x", "color": "C3", "ms": 5, "lw": 0}
 BAND_RESAMPLES = 200
 
 
 def critical(job: JobAnalysis, rows, n: int = 4) -> list[str]:
     ranked = sorted((r for r in rows if r.count), key=lambda r: (r.k_ave[3], r.count), reverse=True)
     return [r.probe for r in ranked[:n]]
-
-
-def _flagged(imp) -> bool:
-    return any(f in imp.flags for f in stats.RELIABILITY_FLAGS)
 
 
 def _save(fig, path: Path) -> Path:
@@ -61,12 +56,11 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _model_axis(ax, job, which: str = "y"):
-    """A secondary axis at model scale for a bar-ship pressure axis (kPa = bar x 1e5 / lambda / 1e3)."""
+def _model_axis(ax, job):
+    """A secondary y axis at model scale for a bar-ship pressure axis (kPa = bar x 1e5 / lambda / 1e3)."""
     f = 1e5 / job.info.lam / 1e3
-    sec = (ax.secondary_yaxis if which == "y" else ax.secondary_xaxis)("right" if which == "y" else "top",
-                                                                       functions=(lambda p: p * f, lambda k: k / f))
-    sec.set_ylabel("[kPa, model scale]") if which == "y" else sec.set_xlabel("P_max [kPa, model scale]")
+    sec = ax.secondary_yaxis("right", functions=(lambda p: p * f, lambda k: k / f))
+    sec.set_ylabel("[kPa, model scale]")
     return sec
 
 
@@ -152,8 +146,8 @@ def fig_sequences(job, probes, out: Path) -> Path:
     t_end = job.t_last * ts
     for k, (ax, name) in enumerate(zip(axes[:, 0], probes)):
         imps = sel[name]
-        ok = [i for i in imps if not _flagged(i)]
-        bad = [i for i in imps if _flagged(i)]
+        ok = [i for i in imps if not stats.flagged(i.flags)]
+        bad = [i for i in imps if stats.flagged(i.flags)]
         ax.axvspan(0, job.cfg.warmup * ts, color="0.88", lw=0, label="warm-up (not in the statistics)")
         ax.axhline(thr, color="grey", ls="--", lw=0.8, label=f"threshold {thr:g} bar")
         for group, style, label in ((ok, {"color": "C0"}, "impact peak"),
@@ -199,7 +193,7 @@ def fig_rise(job, probes, out: Path) -> Path:
     ax.set_ylabel("P_max [bar, ship scale]")
     sec = ax.secondary_xaxis("top", functions=(lambda ms: ms / ts, lambda m: m * ts))
     sec.set_xlabel("[ms, model scale]")
-    model = _model_axis(ax, job, "y")
+    model = _model_axis(ax, job)
     plain = FuncFormatter(lambda v, _pos: f"{v:g}")
     for axis in (ax.xaxis, ax.yaxis, sec.xaxis, model.yaxis):
         axis.set_major_formatter(plain)
@@ -560,7 +554,8 @@ def _gpd_table(rows) -> list[str]:
 
 
 def _flagged_table(job, limit: int = 25) -> list[str]:
-    bad = sorted((i for i in job.impacts if _flagged(i) and "warmup" not in i.flags), key=lambda i: -i.p_max_raw)
+    bad = sorted((i for i in job.impacts if stats.flagged(i.flags) and "warmup" not in i.flags),
+                 key=lambda i: -i.p_max_raw)
     if not bad:
         return ["No impact passed the reliability limits."]
     ts = job.info.time_scale
@@ -598,7 +593,7 @@ def write_report(job: JobAnalysis, source, out: Path, rows=None, bootstrap: int 
         f"generalized Pareto fit of the peaks over the threshold (90 % bootstrap intervals); no fit below n = "
         f"{stats.MIN_FIT}. flagged: impacts beyond the weakly-compressible reliability limit / the water-hammer "
         "limit / capped (Table 3).", "", headline.markdown(msg), ""]
-    notes = list(msg.warnings) + [f"{r.probe}: {w}" for r in msg.rows for w in r.fit_warnings]
+    notes = headline.notes(msg)
     md += [f"- **warning:** {n}" for n in notes] + ([""] if notes else [])
     md += ["## The GPD fits", ""] + _gpd_table(rows) + ["", "## Flagged impacts", ""] + _flagged_table(job) + [""]
     md += ["## Tables 4-6 layout (bar, ship scale)", "", "```", headline.tables_4_6(msg), "```", ""]

@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy import stats as sps
 
+from services.wire.models import RELIABILITY_FLAGS
+
 K_LIST = (3, 5, 10)
 M_LIST = (3, 5, 10)
 STORM_S = 3 * 3600.0  # the 3-hour storm [s, ship scale]
@@ -44,7 +46,11 @@ MIN_FIT = 10  # exceedances below which no GPD is fitted
 CONVERGED_WITHIN = 0.05  # the 3-hour maximum moved less than this when the last quarter was added
 PWM_SHAPE_LIMIT = 0.5  # probability-weighted moments exist only for shape < 0.5
 SHAPE_WARN = 0.4  # warn from here on
-RELIABILITY_FLAGS = ("capped", "beyond_reliable", "beyond_hammer")
+
+
+def flagged(flags) -> bool:
+    """An impact's flags include a reliability one (Table 3 limits, or capped)."""
+    return any(f in flags for f in RELIABILITY_FLAGS)
 
 
 @dataclass
@@ -277,17 +283,15 @@ def probe_row(name: str, peaks, *, threshold: float | None = None, times=None, s
     if threshold is None:
         return row
     record_h = (storm_fraction or 0.0) * STORM_S / 3600
-    per_storm = len(p) / storm_fraction if storm_fraction else None
     t = None if times is None else np.asarray(times, dtype=float)
-    row.gpd = gpd(p, threshold, e_target=e_target, impacts_per_storm=per_storm, times=t, bootstrap=bootstrap, ml=ml)
-    row.headline = headline(p, row.gpd, record_h=record_h)
-    ok = np.array([not any(f in fl for f in RELIABILITY_FLAGS) for fl in flags], dtype=bool)
-    if ok.all():
-        row.clean = row.headline
-    else:
-        pc = p[ok]
-        per = len(pc) / storm_fraction if storm_fraction else None
-        fc = gpd(pc, threshold, e_target=e_target, impacts_per_storm=per, times=None if t is None else t[ok],
-                 bootstrap=bootstrap, ml=ml)
-        row.clean = headline(pc, fc, record_h=record_h)
+
+    def fit(keep) -> tuple[GpdFit | None, Headline]:
+        pk = p[keep]
+        g = gpd(pk, threshold, e_target=e_target, impacts_per_storm=len(pk) / storm_fraction if storm_fraction else None,
+                times=None if t is None else t[keep], bootstrap=bootstrap, ml=ml)
+        return g, headline(pk, g, record_h=record_h)
+
+    row.gpd, row.headline = fit(slice(None))
+    ok = np.array([not flagged(fl) for fl in flags], dtype=bool)
+    row.clean = row.headline if ok.all() else fit(ok)[1]
     return row

@@ -179,6 +179,11 @@ class Headline(_Msg):
     why: dict[str, str] = {}
 
 
+#: the impact flags that say a peak passed a reliability limit (Table 3) or was capped: the keys
+#: of ``StatsRow.flagged``, in the order the headline prints them
+RELIABILITY_FLAGS = ("beyond_reliable", "beyond_hammer", "capped")
+
+
 class StatsRow(_Msg):
     probe: str
     count: int
