@@ -1,5 +1,5 @@
 # The whole set-up on a fresh machine with Python 3.11+ and pip:
-#   make demo   - installs, starts the stack, runs the 2D SW quick LNG case through the API
+#   make demo   - installs, starts the stack, runs the 2D SW demo LNG case (H/dr 40) through the API
 #   make test   - installs, then runs the test suite
 PYTHON ?= python3
 VENV := .venv
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml deploy/system-packages.txt
 # submitted through the REST API, its progress, then the impact table; the stack stays up.
 demo: install
 	$(BIN)/slosh up --data demo-stack
-	$(BIN)/slosh submit lng-sw-2d-quick --wait --data demo-stack
+	$(BIN)/slosh submit lng-sw-2d-demo --wait --data demo-stack
 	@echo "the stack is still up (jobs page http://127.0.0.1:8080/, API docs /docs, Rerun viewer); stop it with: $(BIN)/slosh down --data demo-stack"
 
 test: install

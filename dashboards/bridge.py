@@ -4,8 +4,10 @@ live Zenoh subscription, ``slosh replay`` streams, and ``slosh mcap to-rrd``."""
 from __future__ import annotations
 
 import collections
+import time
 from dataclasses import dataclass
 
+import numpy as np
 import rerun as rr
 
 from dashboards import entities
@@ -21,6 +23,42 @@ class BridgeOptions:
     max_points: int = 200_000  # particles per snapshot in the live view
     vmax_bar: float = 10.0  # top of the pressure colour scale [bar, ship scale]
     motion_every: int = 10  # motion samples logged: every k-th
+    #: probe and motion samples are sent to Rerun in chunks of up to ``chunk_rows`` rows (the
+    #: viewer compacts to 4096-row chunks anyway), and at least every ``flush_s`` seconds of
+    #: wall time live (None: only by rows, for files written offline); the static tables
+    #: (impact history, headline) are re-logged at most that often too
+    chunk_rows: int = 4096
+    flush_s: float | None = 1.0
+    #: the headline table is re-logged when the impact count changed or the statistics are
+    #: final, else at most this often [s of wall time]
+    table_every_s: float = 10.0
+
+
+def batcher(opts: BridgeOptions) -> rr.ChunkBatcherConfig:
+    """The SDK batches what ``rec.log`` sends into chunks per entity: about one per ``flush_s``
+    live (not one per message), large ones offline."""
+    if opts.flush_s is None:
+        return rr.ChunkBatcherConfig(flush_tick=10.0, flush_num_bytes=8 << 20, flush_num_rows=opts.chunk_rows)
+    return rr.ChunkBatcherConfig(flush_tick=opts.flush_s, flush_num_bytes=1 << 20, flush_num_rows=opts.chunk_rows)
+
+
+class _Columns:
+    """Decoded column batches of one stream, sent as one chunk per entity when full or due."""
+
+    def __init__(self):
+        self.parts: list[dict] = []
+        self.rows = 0
+
+    def add(self, batch: dict) -> None:
+        self.parts.append({k: v for k, v in batch.items() if isinstance(v, np.ndarray)})  # the columns
+        self.rows += len(batch["step"])
+
+    def take(self) -> dict | None:
+        if not self.parts:
+            return None
+        out = {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
+        self.parts, self.rows = [], 0
+        return out
 
 
 class Bridge:
@@ -36,14 +74,21 @@ class Bridge:
         # what came before the meta (a viewer started mid-run backfills the impacts and stats of
         # the publishers' caches before its meta query is answered): placed once the meta is here
         self.early: collections.deque = collections.deque(maxlen=EARLY_LIMIT)
+        self.pending = {"probes": _Columns(), "motion": _Columns()}
+        self.last_flush = time.monotonic()
+        self.table_shown: tuple[int, bool, float] | None = None  # (impacts, final, wall time) of the logged table
+        self.unshown: models.StatsMsg | None = None  # the latest statistics whose table was not re-logged
 
     def on_meta(self, meta: models.Meta) -> None:
         if self.meta is not None and self.meta.case_hash == meta.case_hash:
             return
+        if self.meta is not None:
+            self.close()  # what is pending belongs to the job's previous case
         self.meta = meta
         self.critical = entities.critical_probes(meta)
         self.impacts = entities.ImpactView(meta)
-        self.rec.send_blueprint(blueprint(self.critical))
+        self.unshown, self.table_shown = None, None
+        self.rec.send_blueprint(blueprint(meta, self.critical, self.opts.vmax_bar))
         entities.log_static(self.rec, meta, self.opts.vmax_bar)
         early, self.early = list(self.early), collections.deque(maxlen=EARLY_LIMIT)
         for item in early:
@@ -59,11 +104,15 @@ class Bridge:
             return
         m, rec = self.meta, self.rec
         if stream == "probes":
-            entities.log_probes(rec, m, proto.decode_probes(payload), self.critical)
+            self.pending["probes"].add(proto.decode_probes(payload))
             self.counts["probes"] += 1
+            self.tick()
         elif stream == "motion":
-            entities.log_motion(rec, m, proto.decode_motion(payload), self.opts.motion_every)
+            batch = proto.decode_motion(payload)
+            entities.log_pose(rec, m, batch)
+            self.pending["motion"].add(batch)
             self.counts["motion"] += 1
+            self.tick()
         elif stream == "particles_info":
             i = models.ParticlesInfo.decode(payload)
             self.info[i.seq] = i
@@ -79,8 +128,49 @@ class Bridge:
             self.impacts.log(rec, models.ImpactMsg.decode(payload))
             self.counts["impacts"] += 1
         elif stream == "stats":
-            entities.log_stats(rec, m, models.StatsMsg.decode(payload))
+            s = models.StatsMsg.decode(payload)
+            now = time.monotonic()
+            last = self.table_shown
+            table = (last is None or s.final or s.impacts != last[0]
+                     or now - last[2] >= self.opts.table_every_s) and not (last and last[1] and not s.final)
+            entities.log_stats(rec, m, s, table=table)
+            if table:
+                self.table_shown, self.unshown = (s.impacts, s.final, now), None
+            elif not last[1]:  # (after the final table, a late non-final one is not shown)
+                self.unshown = s
             self.counts["stats"] += 1
         elif stream == "status":
             entities.log_status(rec, m, models.Status.decode(payload))
             self.counts["status"] += 1
+
+    def tick(self) -> None:
+        """Send what is due: buffered columns that fill a chunk, or everything pending once
+        ``flush_s`` has passed (the viewer's loop calls this while the streams are quiet)."""
+        due = self.opts.flush_s is not None and time.monotonic() - self.last_flush >= self.opts.flush_s
+        if due or any(p.rows >= self.opts.chunk_rows for p in self.pending.values()):
+            self.flush(all_streams=due)
+
+    def flush(self, all_streams: bool = True) -> None:
+        """Everything pending into the recording (the end of a file, the end of the viewer)."""
+        if self.meta is None:
+            return
+        for stream, pend in self.pending.items():
+            if not all_streams and pend.rows < self.opts.chunk_rows:
+                continue
+            batch = pend.take()
+            if batch is None:
+                continue
+            if stream == "probes":
+                entities.log_probes(self.rec, self.meta, batch, self.critical)
+            else:
+                entities.log_motion(self.rec, self.meta, batch, self.opts.motion_every)
+        if all_streams:
+            self.impacts.flush(self.rec)
+            self.last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """The end of the stream: everything pending, and the latest headline table."""
+        self.flush()
+        if self.unshown is not None and self.meta is not None:
+            entities.log_stats(self.rec, self.meta, self.unshown)
+            self.unshown = None

@@ -1,20 +1,24 @@
 """What the bridge logs, one function per entity family. Timelines: ``sim_time`` (simulated
 time at ship scale, a duration) and ``step``. Static data (tank, probes, legend, the impact
-history and the counts) is logged as static, which Rerun's memory limit never drops.
+history, the headline table) is logged as static, which Rerun's memory limit never drops.
 
 Entity paths:
   world/tank                 the tank pose in the world frame, from the motion stream
   world/tank/geometry        wireframe of the tank (static)
   world/tank/particles       particles coloured by pressure (bar, ship scale)
-  world/tank/probes          the probes, lit (red, large) while an impact hits them, fading
+  world/tank/probes          every probe (named on hover), lit (red, large) while an impact hits it, fading
+  world/tank/probe_labels    the followed (critical) probes, labelled (static)
+  world/tank/lit             the probes being hit, labelled while they are lit
   world/tank/sensors         the sensor faces probes average over (those with a size)
   probes/<name>              pressure time series of the critical probes [bar, ship] (spaces -> _)
-  motion/<dof>               the six motion DOFs
+  motion                     the six motion DOFs, one series each (surge..yaw)
   impacts/events             one text-log event per impact
+  impacts/peaks/{all,flagged,threshold}   each impact's peak over time [bar, ship], and the threshold
   impacts/history            every impact so far, as a table (static, re-logged)
-  impacts/counts, impacts/k_ave_3   per-probe bar charts (static, re-logged)
+  impacts/table              the headline table of the latest statistics (static, re-logged)
+  headline/<figure>          max, K-Ave 3, P(E), 3-h max over the record: the largest over the probes
   status                     progress, steps/s, ETA, max Mach, checkpoint
-  legend                     the colour scale (static)
+  legend                     the colour bar (an image, static)
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import math
 import numpy as np
 import rerun as rr
 
-from dashboards.colors import legend_markdown, pressure_colors
+from dashboards.colors import colour_bar, pressure_colors
 from services.analytics import headline
 from services.wire import models
 from solver.geometry import face_basis
@@ -38,11 +42,27 @@ LIT = np.array([255, 40, 40, 255], dtype=np.uint8)
 
 
 def critical_probes(meta: models.Meta) -> list[str]:
+    """The probes the paper follows for the case's filling; a probe the case does not have (a 2D
+    section has fewer) is replaced by the nearest-numbered one on the same wall."""
     names = [p.name for p in meta.probes]
     for key, probes in CRITICAL.items():
-        if f"-{key}" in meta.case_name and all(p in names for p in probes):
-            return probes
+        if f"-{key}" not in meta.case_name:
+            continue
+        out = []
+        for want in probes:
+            pick = want if want in names else _same_wall(want, names)
+            if pick is not None and pick not in out:
+                out.append(pick)
+        if out:
+            return out
     return names[:4]
+
+
+def _same_wall(want: str, names: list[str]) -> str | None:
+    wall, _, num = want.rpartition(" P")
+    same = [(abs(int(n.rpartition(" P")[2]) - int(num)), n) for n in names
+            if n.rpartition(" P")[0] == wall and n.rpartition(" P")[2].isdigit()]
+    return min(same)[1] if same else None
 
 
 def probe_path(name: str) -> str:
@@ -69,21 +89,35 @@ def tank_wireframe(meta: models.Meta) -> list[np.ndarray]:
 def log_static(rec: rr.RecordingStream, meta: models.Meta, vmax_bar: float) -> None:
     rec.log("world/tank/geometry", rr.LineStrips3D(tank_wireframe(meta), colors=[120, 160, 220]), static=True)
     pos = np.array([p.position for p in meta.probes])
-    # positions and labels static; colours and radii over time (a static component would hide them)
+    # every probe named on hover (labels hidden: 40 of them pile up); the followed ones labelled;
+    # positions and labels static, colours and radii over time (a static component would hide them)
     rec.log("world/tank/probes", rr.Points3D.from_fields(positions=pos, labels=[p.name for p in meta.probes],
-                                                         show_labels=True), static=True)
+                                                         show_labels=False), static=True)
+    crit = critical_probes(meta)
+    at = {p.name: p.position for p in meta.probes}
+    rec.log("world/tank/probe_labels", rr.Points3D([at[n] for n in crit], labels=crit, show_labels=True,
+                                                   radii=_probe_radius(meta) * 0.5, colors=[250, 200, 60]), static=True)
     set_time(rec, 0.0, 0, meta.report_scale)
     rec.log("world/tank/probes", rr.Points3D.from_fields(colors=np.tile(GREY, (len(pos), 1)),
                                                          radii=np.full(len(pos), _probe_radius(meta))))
+    rec.log("world/tank/lit", rr.Points3D.from_fields(clear_unset=True))
     faces = sensor_faces(meta)
     if faces:
         rec.log("world/tank/sensors", rr.LineStrips3D(faces, colors=[250, 200, 60]), static=True)
-    rec.log("legend", rr.TextDocument(legend_markdown(0.0, vmax_bar), media_type=rr.MediaType.MARKDOWN), static=True)
-    for name in critical_probes(meta):
+    rec.log("legend", rr.Image(colour_bar(0.0, vmax_bar)), static=True)
+    for name in crit:
         rec.log(probe_path(name), rr.SeriesLines(names=f"{name} [bar, ship]"), static=True)
-    for dof in DOFS:
-        unit = "m" if dof in ("surge", "sway", "heave") else "deg"
-        rec.log(f"motion/{dof}", rr.SeriesLines(names=f"{dof} [{unit}, simulated scale]"), static=True)
+    units = ["m" if d in ("surge", "sway", "heave") else "deg" for d in DOFS]
+    rec.log("motion", rr.SeriesLines(names=[f"{d} [{u}, simulated scale]" for d, u in zip(DOFS, units)]), static=True)
+    rec.log("impacts/peaks/all", rr.SeriesPoints(names="impact peak", colors=[90, 170, 255], marker_sizes=3.0),
+            static=True)
+    rec.log("impacts/peaks/flagged", rr.SeriesPoints(names="flagged (reliability limit)", colors=[255, 150, 40],
+                                                     markers="cross", marker_sizes=4.0), static=True)
+    rec.log("impacts/peaks/threshold", rr.SeriesLines(names="threshold", colors=[160, 160, 160]), static=True)
+    for key, (label, colour) in HEADLINE_SERIES.items():
+        rec.log(f"headline/{key}", rr.SeriesLines(names=label, colors=colour), static=True)
+    rec.log("status", rr.TextDocument(f"**{meta.job}** ({meta.case_name}): started, no status yet",
+                                      media_type=rr.MediaType.MARKDOWN))
 
 
 def sensor_faces(meta: models.Meta) -> list[np.ndarray]:
@@ -133,11 +167,16 @@ def log_motion(rec, meta: models.Meta, batch: dict, every: int = 1) -> None:
     step, t, dof = batch["step"][sel], batch["time"][sel], batch["dof"][sel]
     lam = meta.report_scale
     times = [rr.TimeColumn("step", sequence=step), rr.TimeColumn("sim_time", duration=t * math.sqrt(lam))]
-    for k, name in enumerate(DOFS):
-        rec.send_columns(f"motion/{name}", indexes=times, columns=rr.Scalars.columns(scalars=dof[:, k]))
-    # the tank pose of the last sample: x_world = R (x - pivot) + pivot + d, R = Rz(yaw) Ry(pitch) Rx(roll)
-    set_time(rec, float(t[-1]), int(step[-1]), lam)
-    rec.log("world/tank", tank_pose(np.asarray(meta.tank.pivot), dof[-1]))
+    # one entity, six series (one chunk per flush, not six)
+    rec.send_columns("motion", indexes=times,
+                     columns=rr.Scalars.columns(scalars=dof).partition([len(DOFS)] * len(step)))
+
+
+def log_pose(rec, meta: models.Meta, batch: dict) -> None:
+    """The tank pose of a motion batch's last sample: x_world = R (x - pivot) + pivot + d,
+    R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    set_time(rec, float(batch["time"][-1]), int(batch["step"][-1]), meta.report_scale)
+    rec.log("world/tank", tank_pose(np.asarray(meta.tank.pivot), batch["dof"][-1]))
 
 
 def tank_pose(pivot: np.ndarray, dof: np.ndarray) -> rr.Transform3D:
@@ -149,24 +188,28 @@ def tank_pose(pivot: np.ndarray, dof: np.ndarray) -> rr.Transform3D:
 
 
 class ImpactView:
-    """Impact events, the probes lighting up, and the history that must survive for weeks."""
+    """Impact events, their peaks over time, the probes lighting up (and named while lit), and
+    the history that must survive for weeks (static; re-logged by :meth:`flush`, not per impact)."""
 
     def __init__(self, meta: models.Meta, fade_ship_s: float = 2.0):
         self.meta = meta
         self.names = [p.name for p in meta.probes]
+        self.pos = np.array([p.position for p in meta.probes])
         self.last: dict[str, float] = {}  # probe -> latest peak time [s, ship]
         self.fade = fade_ship_s
         self.rows: list[str] = []
         self.count = 0
+        self.dirty = False
 
     def log(self, rec, m: models.ImpactMsg) -> None:
         lam = self.meta.report_scale
         set_time(rec, m.t_peak, m.step, lam)
         flags = f" [{', '.join(m.flags)}]" if m.flags else ""
         rise = f"{m.rise_half_ship_ms:.1f} ms" if m.rise_half_ship_ms is not None else "-"
-        text = f"{m.probe}: {m.p_max_bar_ship:.2f} bar, rise {rise} (ship){flags}"
-        level = rr.TextLogLevel.WARN if set(m.flags) & {"beyond_reliable", "beyond_hammer", "capped"} else rr.TextLogLevel.INFO
-        rec.log("impacts/events", rr.TextLog(text, level=level))
+        text = f"{m.probe}: {m.p_max_bar_ship:.2f} bar, rise {rise}{flags}"
+        flagged = bool(set(m.flags) & set(models.RELIABILITY_FLAGS))
+        rec.log("impacts/events", rr.TextLog(text, level=rr.TextLogLevel.WARN if flagged else rr.TextLogLevel.INFO))
+        rec.log("impacts/peaks/flagged" if flagged else "impacts/peaks/all", rr.Scalars(m.p_max_bar_ship))
         t_ship = m.t_peak * math.sqrt(lam)
         self.last[m.probe] = t_ship
         self._light(rec, t_ship)
@@ -174,18 +217,28 @@ class ImpactView:
         self._light(rec, t_ship + self.fade)
         self.count += 1
         self.rows.append(f"| {m.seq} | {t_ship:.2f} | {m.probe} | {m.p_max_bar_ship:.2f} | {rise} | {', '.join(m.flags)} |")
-        rec.log("impacts/history", rr.TextDocument(self._history(), media_type=rr.MediaType.MARKDOWN), static=True)
+        self.dirty = True
+
+    def flush(self, rec) -> None:
+        if self.dirty:
+            rec.log("impacts/history", rr.TextDocument(self._history(), media_type=rr.MediaType.MARKDOWN), static=True)
+            self.dirty = False
 
     def _light(self, rec, t_ship: float) -> None:
         colors = np.tile(GREY, (len(self.names), 1))
         radii = np.full(len(self.names), _probe_radius(self.meta))
+        lit = []
         for j, n in enumerate(self.names):
             age = t_ship - self.last.get(n, -math.inf)
             if 0 <= age < self.fade:
                 w = 1.0 - age / self.fade
                 colors[j] = (LIT * w + GREY * (1 - w)).astype(np.uint8)
                 radii[j] *= 1 + 2 * w
+                lit.append(j)
         rec.log("world/tank/probes", rr.Points3D.from_fields(colors=colors, radii=radii))
+        # the probes being hit, named (empty once they faded)
+        rec.log("world/tank/lit", rr.Points3D(self.pos[lit].reshape(-1, 3), labels=[self.names[j] for j in lit],
+                                              show_labels=True, radii=0.0, colors=LIT))
 
     def _history(self, keep: int = 500) -> str:
         head = (f"**{self.count} impacts** (ship scale; the latest {min(keep, len(self.rows))} listed)\n\n"
@@ -193,10 +246,27 @@ class ImpactView:
         return head + "\n".join(reversed(self.rows[-keep:]))
 
 
-def log_stats(rec, meta: models.Meta, m: models.StatsMsg) -> None:
-    counts = np.array([r.count for r in m.rows], dtype=np.float64)
-    rec.log("impacts/counts", rr.BarChart(counts), static=True)
-    rec.log("impacts/k_ave_3", rr.BarChart(np.array([r.k_ave_3 for r in m.rows])), static=True)
+#: the headline over the record: the largest over the probes of each figure [bar, ship], per stats tick
+HEADLINE_SERIES = {"max": ("max", [90, 170, 255]), "k_ave_3": ("K-Ave 3", [120, 220, 120]),
+                   "p_at_e": ("P(E)", [250, 200, 60]), "mpm_3h": ("3-h max", [255, 90, 90])}
+
+
+def log_stats(rec, meta: models.Meta, m: models.StatsMsg, table: bool = True) -> None:
+    """The headline over the record (temporal, every call) and, with ``table``, the headline
+    table (static, re-logged)."""
+    lam = meta.report_scale
+    set_time(rec, m.time, m.step, lam)
+    rec.log("impacts/peaks/threshold", rr.Scalars(m.threshold_bar_ship))
+    heads = [r.headline for r in m.rows if r.headline is not None]
+    for key in HEADLINE_SERIES:
+        if key == "k_ave_3":  # 0.0 is the paper's "fewer than 3 peaks"
+            vals = [r.k_ave_3 for r in m.rows if r.k_ave_3 > 0]
+        else:
+            vals = [getattr(h, key) for h in heads if getattr(h, key) is not None]
+        if vals:
+            rec.log(f"headline/{key}", rr.Scalars(max(vals)))
+    if not table:
+        return
     reading = "the wall's load" if meta.probe_reading == "wall-load" else "particle pressures (Shepard)"
     text = (f"{headline.summary_line(m)}; probes read {reading}.\n\n" + headline.markdown(m)
             + "".join(f"\n\n**warning:** {n}" for n in headline.notes(m)))
@@ -207,8 +277,10 @@ def log_status(rec, meta: models.Meta, st: models.Status) -> None:
     set_time(rec, st.time, st.step, meta.report_scale)
     eta = "-" if st.eta_s is None else f"{st.eta_s / 3600:.2f} h"
     frac = st.time / st.t_end if st.t_end else 0.0
+    ship = math.sqrt(meta.report_scale)
     text = (f"**{meta.job}** ({meta.case_name}) **{st.state.value}**, {100 * frac:.1f}% "
-            f"(t = {st.time * math.sqrt(meta.report_scale):.1f} of {st.t_end * math.sqrt(meta.report_scale):.1f} s ship)\n\n"
-            f"step {st.step}, {st.steps_per_s:.1f} steps/s, ETA {eta}, {st.particles} particles on {st.ranks} ranks, "
-            f"max Mach {st.max_mach:.3f}, last checkpoint {st.last_checkpoint}, snapshots dropped {st.snapshots_dropped}")
+            f"(t = {st.time * ship:.1f} of {st.t_end * ship:.1f} s ship)  \n"
+            f"step {st.step}, {st.steps_per_s:.1f} steps/s, ETA {eta}, {st.particles} particles, "
+            f"{st.ranks} rank{'s' if st.ranks != 1 else ''}  \n"
+            f"max Mach {st.max_mach:.3f}, checkpoint {st.last_checkpoint}, snapshots dropped {st.snapshots_dropped}")
     rec.log("status", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))

@@ -34,7 +34,7 @@ import rerun_cli
 import zenoh.ext as zx
 
 from dashboards.blueprint import APP_ID
-from dashboards.bridge import Bridge, BridgeOptions
+from dashboards.bridge import Bridge, BridgeOptions, batcher
 from services import signing, wire
 from services.wire.envelope import EnvelopeError
 from services.zsession import Credentials, ServiceError, ask_all, open_session, stop_on_signals
@@ -111,7 +111,7 @@ class Viewer:
     def _bridge(self, job: str) -> Bridge:
         b = self.bridges.get(job)
         if b is None:
-            rec = rr.RecordingStream(APP_ID, recording_id=job)
+            rec = rr.RecordingStream(APP_ID, recording_id=job, batcher_config=batcher(self.cfg.opts))
             sinks = []
             if self.cfg.grpc:
                 sinks.append(rr.GrpcSink(self.url()))
@@ -189,6 +189,8 @@ class Viewer:
                     item = self._next(0.2)
                     if item:
                         self.handle(*item)
+                    for b in self.bridges.values():
+                        b.tick()  # probe columns and tables held back while the streams are quiet
                     if time.monotonic() - last > 10:
                         last = time.monotonic()
                         print(f"viewer lag behind live: {self.lag_report()}, clouds skipped {self.skipped}",
@@ -199,6 +201,7 @@ class Viewer:
                     if item:
                         self.handle(*item)
                 for b in self.bridges.values():
+                    b.close()
                     b.rec.flush()
                 print(f"viewer: done, lag {self.lag_report()}, clouds skipped {self.skipped}, "
                       f"counts {({j: b.counts for j, b in self.bridges.items()})}", file=sys.stderr, flush=True)

@@ -331,7 +331,9 @@ def cmd_viewer(args) -> int:
     cfg = service.ViewerConfig(job=args.job, connect=args.connect, creds=credentials("viewer"), bind=args.bind,
                                port=args.port, memory_limit=args.memory_limit, web=args.web, web_port=args.web_port,
                                rrd_dir=args.rrd, grpc=not args.no_server,
-                               opts=BridgeOptions(max_points=args.max_points, vmax_bar=args.pressure_max))
+                               # headless (only the .rrd tee): 10-s chunks; with a viewer, 1-s ones
+                               opts=BridgeOptions(max_points=args.max_points, vmax_bar=args.pressure_max,
+                                                  flush_s=10.0 if args.no_server else 1.0))
     return _service(lambda: service.main(cfg))
 
 

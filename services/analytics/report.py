@@ -447,10 +447,18 @@ def convergence_curve(job, name: str, points: int = 10) -> tuple[np.ndarray, np.
 
 def fig_convergence(job, probes, out: Path) -> Path:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.4), sharex=True)
+    drawn, h_end = [0, 0], 0.0
     for k, name in enumerate(probes):
         h, k3, mpm = convergence_curve(job, name)
+        h_end = max(h_end, float(h.max()) if len(h) else 0.0)
         a1.plot(h, k3, "o-", ms=3, color=f"C{k}", label=name)
         a2.plot(h, mpm, "o-", ms=3, color=f"C{k}", label=name)
+        drawn = [drawn[0] + int(np.isfinite(k3).any()), drawn[1] + int(np.isfinite(mpm).any())]
+    for a, n, why in ((a1, drawn[0], "fewer than 3 peaks on every probe: no K-Ave 3 yet"),
+                      (a2, drawn[1], f"n < {stats.MIN_FIT} on every probe: no fit, no 3-h maximum yet")):
+        if not n:  # said, not an empty frame
+            a.text(0.5, 0.5, why, ha="center", va="center", transform=a.transAxes, fontsize=10)
+    a2.set_xlim(0, h_end or None)
     a1.set_ylabel("K-Ave 3 [bar, ship]")
     a2.set_ylabel(f"most probable {stats.STORM_S / 3600:g}-h max [bar, ship]")
     a2.set_xlabel("record length after the warm-up [h, ship scale]")
@@ -466,12 +474,15 @@ def fig_convergence(job, probes, out: Path) -> Path:
 
 # ---- threshold stability --------------------------------------------------------------------------------
 
+STABILITY_MIN = max(2 * stats.MIN_FIT, 20)  # impacts a probe needs for the threshold stability
+
+
 def threshold_stability(p: np.ndarray, thr: float, points: int = 15, seed: int = 0):
     """Over thresholds u from ``thr`` to the level leaving 20 peaks: the mean excess
     (mean residual life) with its 95 % interval, and the GPD shape (PWM) with its 90 %
     bootstrap interval. Rows of (u, n, mean excess, lo, hi, shape, lo, hi)."""
     p = np.sort(np.asarray(p, dtype=float))
-    keep = max(2 * stats.MIN_FIT, 20)  # peaks left over the highest threshold shown
+    keep = STABILITY_MIN  # peaks left over the highest threshold shown
     if len(p) < keep:
         return np.zeros((0, 8))
     top = p[-keep]
@@ -494,17 +505,23 @@ def threshold_stability(p: np.ndarray, thr: float, points: int = 15, seed: int =
 def fig_threshold(job, probes, out: Path) -> Path:
     thr = job.settings.threshold_ship_pa / BAR
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.4), sharex=True)
+    drawn = 0
     for k, name in enumerate(probes):
         p, _ = job.peaks(name)
         ts = threshold_stability(p, thr)
         if not len(ts):
             continue
+        drawn += 1
         c = f"C{k}"
         a1.plot(ts[:, 0], ts[:, 2], "o-", ms=3, color=c, label=name)
         a1.fill_between(ts[:, 0], ts[:, 3], ts[:, 4], color=c, alpha=0.15, lw=0)
         a2.plot(ts[:, 0], ts[:, 5], "o-", ms=3, color=c, label=name)
         a2.fill_between(ts[:, 0], ts[:, 6], ts[:, 7], color=c, alpha=0.15, lw=0)
     a2.axhline(stats.PWM_SHAPE_LIMIT, color="C3", ls="--", lw=0.8, label="PWM validity limit 0.5")
+    if not drawn:  # said, not an empty frame
+        a1.text(0.5, 0.5, f"fewer than {STABILITY_MIN} impacts over {thr:g} bar on every probe:\n"
+                "no mean excess or shape to show", ha="center", va="center", transform=a1.transAxes, fontsize=10)
+        a1.set_xlim(thr, 2 * thr)
     a1.set_ylabel("mean excess over u [bar]")
     a2.set_ylabel("GPD shape (PWM)")
     a2.set_ylim(max(-1.5, a2.get_ylim()[0]), min(1.5, a2.get_ylim()[1]))
@@ -513,7 +530,8 @@ def fig_threshold(job, probes, out: Path) -> Path:
                  "(95 % / 90 % bands)", fontsize=9)
     for a in (a1, a2):
         a.grid(True, alpha=0.25)
-        a.legend(fontsize=8)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, out / "threshold-stability.png")
 

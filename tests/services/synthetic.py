@@ -127,3 +127,55 @@ def play(sinks, n_steps: int, steps_per_s: float | None = None, batch: int = 256
         s.on_finish({"state": "completed", "steps": n_steps - 1, "simulated_time_s": t[-1], "wall_time_s": 0.0,
                      "epoch": 0})
     return snaps
+
+
+def bridge_rrd(record: Path, stats, out: Path, ticks: int = 12):
+    """The viewer's bridge over a many-impact record, into the file ``out`` (as ``slosh mcap
+    to-rrd`` writes one), streamed as a live job would be: the record's meta, its probe
+    samples in 256-step batches, each impact as the engine closes it, ``ticks`` live
+    statistics along the record (no bootstrap, as the live ticks), then ``stats`` (a
+    ``slosh.v1.Stats``, e.g. `slosh pot`'s) as the final ones; no particles.
+    Returns (out, the analysis, the meta, the probe samples sent)."""
+    import rerun as rr
+
+    from dashboards.blueprint import APP_ID
+    from dashboards.bridge import Bridge, BridgeOptions, batcher
+    from services.analytics.core import JobAnalysis, Settings
+    from services.analytics.offline import open_record
+    from services.publisher import StreamOptions, meta_message
+    from services.wire import proto
+
+    info, batches = open_record(record)
+    job = JobAnalysis(info, Settings())
+    opts = BridgeOptions(flush_s=None)
+    rec = rr.RecordingStream(APP_ID, recording_id=stats.job, batcher_config=batcher(opts))
+    rec.save(str(out))
+    b = Bridge(rec, opts)
+    wire_meta = meta_message(meta(MANY_DT), stats.job, StreamOptions(job=stats.job))
+    b.handle("meta", wire_meta.encode())
+    import h5py
+
+    with h5py.File(Path(record) / "probes.h5", "r", locking=False) as f:
+        every = max(1, len(f["step"]) // ticks)
+    sent = seq = 0
+    for step, t, p, epoch in batches:
+        for a in range(0, len(step), 256):
+            sl = slice(a, a + 256)
+            b.handle("probes", proto.encode_probes(seq, epoch, step[sl], t[sl], p[sl]))
+            seq += 1
+            sent += len(step[sl])
+            before = len(job.impacts)
+            job.feed(step[sl], t[sl], p[sl], epoch)
+            for k in range(before, len(job.impacts)):
+                b.handle("impacts", job.impact_msg(job.impacts[k], k).encode())
+            if sent // every != (sent - len(step[sl])) // every:
+                b.handle("stats", job.stats_msg(stats.job, job.rows(bootstrap=0, ml=False), final=False).encode())
+    before = len(job.impacts)
+    job.finish()
+    for k in range(before, len(job.impacts)):
+        b.handle("impacts", job.impact_msg(job.impacts[k], k).encode())
+    b.handle("stats", stats.encode())
+    b.close()
+    rec.flush()
+    rec.disconnect()
+    return out, job, wire_meta, sent

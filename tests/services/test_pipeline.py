@@ -85,7 +85,9 @@ def test_recorder_killed_and_restarted_loses_nothing(stack, tmp_path):
     rec_dir = tmp_path / "rec"
     first = stack.recorder(rec_dir)
     out = tmp_path / "run"
-    solver = stack.start("run", *CASE, "--set", "time.t_end=2.0", "--out", str(out), "--quiet", "--threads", "1",
+    # 4 s simulated (10 s wall here): the run outlives the kill, the 3 s without a recorder and the
+    # restart (at 2 s it ended first on a faster host, and nothing was left on the wire to record)
+    solver = stack.start("run", *CASE, "--set", "time.t_end=4.0", "--out", str(out), "--quiet", "--threads", "1",
                          "--stream", "--job", "k9", "--connect", stack.endpoint, name="solver")
     wait_for_data(rec_dir / "k9")  # the kill lands mid-stream, however long the solver took to start
     time.sleep(1.0)
@@ -94,8 +96,14 @@ def test_recorder_killed_and_restarted_loses_nothing(stack, tmp_path):
     first.popen.wait()
     time.sleep(3.0)  # the solver goes on publishing into the void
     second = stack.recorder(rec_dir)
+    assert solver.popen.poll() is None, "the run ended before the recorder was back: " + solver.text()
     assert solver.popen.wait(timeout=300) == 0, solver.text()
-    wait_closed(rec_dir / "k9")
+    try:
+        wait_closed(rec_dir / "k9")
+    except AssertionError as err:
+        idx = rec_dir / "k9" / "index.json"
+        raise AssertionError(f"{err}\nindex.json: {idx.read_text() if idx.exists() else None}\nsolver:\n"
+                             f"{solver.text()[-3000:]}\nrecorder:\n{second.text()[-3000:]}") from None
     rep = verify.verify([rec_dir / "k9"], against=out / "probes.h5")
     assert rep.ok, verify.format_report(rep) + second.text()
     assert len(rep.files) == 2 and not rep.files[0].complete  # the killed one was salvaged

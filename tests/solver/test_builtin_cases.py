@@ -37,3 +37,23 @@ def test_full_builtin_case_is_at_a_validated_resolution(name):
 def test_quick_cases_say_they_are_plumbing():
     for name in (n for n in builtin_names() if n.endswith("-quick")):
         assert "plumbing" in load_case(name).description, name
+
+
+def demo_case() -> str:
+    """The case `make demo` submits, read from the Makefile (so the test follows the demo)."""
+    import re
+    from pathlib import Path
+
+    make = (Path(__file__).parents[2] / "Makefile").read_text()
+    demo = make[make.index("\ndemo:"):]
+    return re.search(r"slosh submit (\S+)", demo).group(1)
+
+
+def test_the_demo_runs_at_the_validated_settings():
+    """Issue 16: the demo is what a new user judges the tool by, so it runs the validated scheme
+    at a validated resolution (it may pass the weakly-compressible limits: it says so)."""
+    name = demo_case()
+    assert name in builtin_names()
+    case = load_case(name)
+    assert case.water_depth / case.dr >= VALIDATED_H_OVER_DR[case.dims], name
+    test_builtin_case_runs_the_default_scheme(name)
