@@ -12,12 +12,16 @@ install: $(STAMP)
 
 # Re-install only when the package definition changes; warm the numba cache once.
 $(STAMP): pyproject.toml deploy/system-packages.txt
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[test]"
+	@test -x $(BIN)/python || { echo "make install: a virtual environment in $(VENV)"; $(PYTHON) -m venv $(VENV); }
+	@echo "make install: pip, then slosh and its pinned Python packages (pyproject.toml) into $(VENV) (about 2 min)"
+	@$(BIN)/python -m pip install -q --upgrade pip
+	@$(BIN)/python -m pip install -q -e ".[test]"
+	@echo "make install: the system packages of deploy/system-packages.txt (as root, with apt-get)"
 	@deploy/install-system-packages.sh
-	$(BIN)/slosh warm-cache
+	@echo "make install: compiling the numba kernels into their cache (about 1 min)"
+	@$(BIN)/slosh warm-cache
 	@touch $(STAMP)
+	@echo "make install: done"
 
 # The stack (router, recorder, analytics, viewer, gateway) on 127.0.0.1, the 2D SW quick case
 # submitted through the REST API, its progress, then the impact table; the stack stays up.

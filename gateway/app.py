@@ -1,6 +1,9 @@
-"""The REST gateway (FastAPI, OpenAPI at /docs, under /v1), shaped after OGC API -
-Processes jobs with the ``paused`` state of GA4GH WES. Depends on the case model and the
-job states, never on solver internals.
+"""The REST gateway (FastAPI; OpenAPI at /openapi.json, Swagger UI at /docs and ReDoc at
+/redoc from local assets). Two faces over one job implementation: OGC API - Processes -
+Part 1: Core at the root (gateway/ogc.py: /, /conformance, /processes, /jobs, with pause and
+resume as an extension) and the ``/v1`` API the jobs page and ``slosh submit|jobs|...`` use
+(its ``paused`` state after GA4GH WES). Every error is an RFC 9457 problem (gateway/problems.py).
+Depends on the case model and the job states, never on solver internals.
 
 Auth: bearer tokens, roles ``viewer`` (read) and ``operator`` (submit, pause, resume,
 cancel), from ``<data>/tokens.json`` (generated owner-only on first start and printed) or
@@ -20,12 +23,17 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Literal
 
+from types import SimpleNamespace
+
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field, StrictInt, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gateway.inputs import confine_paths, write_uploads
+from gateway import ogc, problems
+from gateway.inputs import MAX_FILES, NAME, confine_paths, write_uploads
 from gateway.launcher import LocalLauncher
 from gateway.states import ACTIONS, FINAL, TABLE, Conflict, after, resume_refusal
 from gateway.store import Job, JobStore
@@ -86,14 +94,19 @@ def load_tokens(s: Settings, announce=print) -> dict[str, str]:
 
 
 # ---- models ----------------------------------------------------------------------------
+NO_NUL = r"^[^\x00]*$"  # a NUL byte reaches no handler (the middleware refuses it)
+BASE64 = r"^(?:[A-Za-z0-9+/]{4})*(?:[A-Za-z0-9+/]{2}==|[A-Za-z0-9+/]{3}=)?$"
+
+
 class JobCreate(BaseModel):
     model_config = {"extra": "forbid"}
     case: Annotated[str, Field(json_schema_extra={"enum": builtin_names()})] | dict = Field(
         ..., description="a built-in case name (GET /v1/cases) or an inline case (the case model, as in a case file)")
     overrides: list[str] = Field(default_factory=list, max_length=64, description="KEY.PATH=VALUE")
     ranks: StrictInt = Field(1, ge=1, le=256, description="MPI ranks (an integer: true or 2.0 is refused)")
-    files: dict[str, str] = Field(default_factory=dict, description="files the case names (motion history, RAO table, "
-                                  "probe layout): bare name -> base64 content, stored in the job's inputs/")
+    files: dict[Annotated[str, Field(pattern=NAME.pattern.join("^$"))], Annotated[str, Field(pattern=BASE64)]] = Field(
+        default_factory=dict, max_length=MAX_FILES, description="files the case names (motion history, RAO table, "
+        "probe layout): bare name -> base64 content, stored in the job's inputs/")
 
 
 class Link(BaseModel):
@@ -134,6 +147,20 @@ class JobList(BaseModel):
 
 def _impact_db(job: Job) -> Path:
     return Path(job.out_dir) / "analytics" / "impacts.sqlite"
+
+
+def job_stats(job: Job) -> dict | None:
+    """The job's statistics (slosh.v1.Stats): the final ones, else the newest live ones, else None."""
+    path = Path(job.out_dir) / "analytics" / "stats.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    db = _impact_db(job)
+    if db.exists():
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
+            row = con.execute("SELECT value FROM kv WHERE key = 'stats'").fetchone()
+        if row:
+            return json.loads(row[0])
+    return None
 
 
 def public(job: Job, viewer_url: str = "") -> JobPublic:
@@ -193,13 +220,17 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
         yield
         stop.set()
 
-    app = FastAPI(title="slosh gateway", version="1", lifespan=lifespan)
+    app: FastAPI = FastAPIOffline(title="slosh gateway", version="1", lifespan=lifespan)
+    problems.install(app, bad_request_prefixes=("/processes",))
+    bearer = HTTPBearer(auto_error=False, scheme_name="bearer",
+                        description="a token of <data>/tokens.json or SLOSH_GATEWAY_TOKENS; role viewer (read) or "
+                                    "operator (also submit, pause, resume, cancel, dismiss)")
 
-    def role(request: Request) -> str:
-        auth = request.headers.get("authorization", "")
-        if not auth.lower().startswith("bearer "):
-            raise HTTPException(401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"})
-        given = auth[7:].strip().encode()
+    def role(cred: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> str:
+        if cred is None:
+            raise HTTPException(401, "a bearer token is required (Authorization: Bearer <token>)",
+                                headers={"WWW-Authenticate": "Bearer"})
+        given = cred.credentials.strip().encode()
         found = None
         for tok, r in tokens.items():
             if hmac.compare_digest(given, tok.encode()):
@@ -220,21 +251,20 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
     async def limit_size(request: Request, call_next):
         n = request.headers.get("content-length")
         if n is not None and (not n.isdigit() or int(n) > s.max_body):
-            return JSONResponse({"detail": f"request body over {s.max_body} bytes"}, status_code=413)
+            return problems.problem(None, 413, f"request body over {s.max_body} bytes")
         # a NUL byte reaches no handler: as a path it makes the OS call raise (an HTTP 500 before)
         if "\x00" in request.url.path:
-            return JSONResponse({"detail": "path: a NUL byte is not allowed"}, status_code=422)
+            return problems.problem(None, 422, "path: a NUL byte is not allowed")
         for key, value in request.query_params.multi_items():
             if "\x00" in key or "\x00" in value:
-                return JSONResponse({"detail": f"query parameter {key.replace(chr(0), '')!r}: a NUL byte is not allowed"},
-                                    status_code=422)
+                return problems.problem(request.url.path, 422,
+                                        f"query parameter {key.replace(chr(0), '')!r}: a NUL byte is not allowed")
         return await call_next(request)
 
     page = (Path(__file__).parent / "static" / "jobs.html").read_text()
 
-    @app.get("/", include_in_schema=False)
     def jobs_page() -> HTMLResponse:
-        """The jobs page (its data come from /v1 with the token it asks for)."""
+        """The jobs page (at / for a browser; its data come from /v1 with the token it asks for)."""
         return HTMLResponse(page, headers={"Content-Security-Policy": "default-src 'self'; style-src 'self' 'unsafe-inline'; "
                                                                       "script-src 'self' 'unsafe-inline'; frame-ancestors 'none'"})
 
@@ -244,11 +274,11 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     cases = APIRouter(prefix="/v1/cases", tags=["cases"])
 
-    @cases.get("", operation_id="listCases")
+    @cases.get("", operation_id="listCases", responses=problems.responses(401))
     def list_cases(_: Viewer) -> list[dict]:
         return [{"name": n, "description": builtin_description(n)} for n in builtin_names()]
 
-    @cases.get("/{name}", operation_id="getCase")
+    @cases.get("/{name}", operation_id="getCase", responses=problems.responses(401, 404))
     def get_case(name: str, _: Viewer) -> dict:
         if name not in builtin_names():
             raise HTTPException(404, f"no built-in case {name!r}")
@@ -262,8 +292,9 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             raise HTTPException(404, f"no job {job_id!r}")
         return j
 
-    @jobs.post("", status_code=201, operation_id="submitJob", responses={201: {"links": JOB_LINKS}})
-    def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
+    def create(body: JobCreate, bad_status: int = 422) -> Job:
+        """The one way a job is made (POST /v1/jobs, and OGC's execution with ``bad_status`` 400):
+        the case read, confined, built and checked against the resources, then queued."""
         name = re.sub(r"[^A-Za-z0-9._-]", "_", body.case if isinstance(body.case, str) else str(body.case.get("name", "case")))
         job_id = f"{name.lstrip('-.')[:40] or 'case'}-{uuid.uuid4().hex[:8]}"  # never an option or a dot name
         out = s.data / "jobs" / job_id
@@ -286,23 +317,31 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                                 limit_name="a Slurm job's memory (SLOSH_GATEWAY_JOB_MEMORY)")
         except (CaseError, ValueError) as err:
             shutil.rmtree(out, ignore_errors=True)
-            raise HTTPException(422, str(err)) from None
+            raise HTTPException(bad_status, str(err)) from None
         job = Job(job_id, case.resolved_dict(), case.name, body.ranks, JobState.QUEUED, str(out))
         store.add(job)
-        response.headers["Location"] = f"/v1/jobs/{job_id}"
+        return job
+
+    @jobs.post("", status_code=201, operation_id="submitJob",
+               responses={201: {"links": JOB_LINKS}, **problems.responses(400, 401, 403, 413)})
+    def submit(body: JobCreate, response: Response, _: Operator) -> JobPublic:
+        job = create(body)
+        response.headers["Location"] = f"/v1/jobs/{job.id}"
         return public(job, s.viewer_url)
 
-    @jobs.get("", operation_id="listJobs")
+    get_errors = problems.responses(401, 404)
+
+    @jobs.get("", operation_id="listJobs", responses=problems.responses(401))
     def list_jobs(_: Viewer, state: JobState | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 50,
                   offset: Annotated[int, Query(ge=0, le=2**62)] = 0) -> JobList:
         items, total = store.list(state, limit, offset)
         return JobList(jobs=[public(j, s.viewer_url) for j in items], total=total, links=[Link(href="/v1/jobs", rel="self")])
 
-    @jobs.get("/{job_id}", operation_id="getJob")
+    @jobs.get("/{job_id}", operation_id="getJob", responses=get_errors)
     def get_job(job_id: str, _: Viewer) -> JobPublic:
         return public(find(job_id), s.viewer_url)
 
-    def act(job_id: str, action: Literal["pause", "resume", "cancel"]) -> JobPublic:
+    def act(job_id: str, action: Literal["pause", "resume", "cancel"]) -> Job:
         with launcher.lock:
             job = find(job_id)
             if job.state is JobState.QUEUED and launcher.started(job):  # Slurm started it since the last look
@@ -311,14 +350,14 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             try:
                 target = after(job.state, action)
             except Conflict as err:
-                raise HTTPException(409, {"detail": str(err), "status": job.state.value}) from None
+                raise HTTPException(409, {"detail": str(err), "job_status": job.state.value}) from None
             if job.state is JobState.FAILED:  # resume: only what a checkpoint can carry on
                 why = resume_refusal(Path(job.out_dir))
                 if why is not None:
                     raise HTTPException(409, {"detail": f"cannot resume this failed job: {why}",
-                                              "status": job.state.value})
+                                              "job_status": job.state.value})
                 store.update(job_id, state=target, resume=True, reason=None)
-                return public(find(job_id), s.viewer_url)
+                return find(job_id)
             if job.state in (JobState.RUNNING, JobState.PAUSING):
                 launcher.command_job(job, "pause" if action == "pause" else "stop")
                 if action == "pause":
@@ -329,22 +368,37 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
                 # the message says this action, not an earlier one's ("pause requested" on a cancelled job)
                 store.update(job_id, state=target,
                              reason=None if action == "resume" else f"{action} requested while {job.state.value}")
-        return public(find(job_id), s.viewer_url)
+        return find(job_id)
 
-    @jobs.post("/{job_id}/pause", operation_id="pauseJob")
+    def dismiss_job(job_id: str) -> Job:
+        """OGC's dismiss: cancel a job that has not ended, then take it off the job list (its
+        row stays, hidden, for the launcher to finish the cancel; its files stay on disk)."""
+        job = find(job_id)
+        if job.state not in FINAL:
+            try:
+                job = act(job_id, "cancel")
+            except HTTPException as err:  # it ended meanwhile
+                if err.status_code != 409:
+                    raise
+        store.update(job_id, dismissed=True)
+        return job
+
+    op_errors = problems.responses(401, 403, 404, 409)
+
+    @jobs.post("/{job_id}/pause", operation_id="pauseJob", responses=op_errors)
     def pause(job_id: str, _: Operator) -> JobPublic:
-        return act(job_id, "pause")
+        return public(act(job_id, "pause"), s.viewer_url)
 
-    @jobs.post("/{job_id}/resume", operation_id="resumeJob")
+    @jobs.post("/{job_id}/resume", operation_id="resumeJob", responses=op_errors)
     def resume(job_id: str, _: Operator) -> JobPublic:
-        return act(job_id, "resume")
+        return public(act(job_id, "resume"), s.viewer_url)
 
-    @jobs.post("/{job_id}/cancel", operation_id="cancelJob")
+    @jobs.post("/{job_id}/cancel", operation_id="cancelJob", responses=op_errors)
     def cancel(job_id: str, _: Operator) -> JobPublic:
-        return act(job_id, "cancel")
+        return public(act(job_id, "cancel"), s.viewer_url)
 
-    @jobs.get("/{job_id}/impacts", operation_id="getImpacts")
-    def impacts(job_id: str, _: Viewer, probe: str | None = None,
+    @jobs.get("/{job_id}/impacts", operation_id="getImpacts", responses=get_errors)
+    def impacts(job_id: str, _: Viewer, probe: Annotated[str | None, Query(pattern=NO_NUL)] = None,
                 min_bar: Annotated[float | None, Query(ge=0, description="P_max at least [bar, ship scale]")] = None,
                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0, le=2**62)] = 0) -> dict:
         job = find(job_id)
@@ -369,27 +423,20 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             r["p_max_bar_ship"] = r["p_max"] * lam / 1e5
         return {"impacts": rows, "total": total, "scale": "simulated SI (s, Pa) + p_max_bar_ship", "report_scale": lam}
 
-    @jobs.get("/{job_id}/stats", operation_id="getStats")
+    @jobs.get("/{job_id}/stats", operation_id="getStats", responses=get_errors)
     def stats(job_id: str, _: Viewer) -> dict:
-        job = find(job_id)
-        path = Path(job.out_dir) / "analytics" / "stats.json"
-        if path.exists():
-            return json.loads(path.read_text())
-        db = _impact_db(job)
-        if db.exists():
-            with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
-                row = con.execute("SELECT value FROM kv WHERE key = 'stats'").fetchone()
-            if row:
-                return json.loads(row[0])
-        raise HTTPException(404, "no statistics yet (slosh service analytics)")
+        found = job_stats(find(job_id))
+        if found is None:
+            raise HTTPException(404, "no statistics yet (slosh service analytics)")
+        return found
 
-    @jobs.get("/{job_id}/log", operation_id="getLog")
+    @jobs.get("/{job_id}/log", operation_id="getLog", responses=get_errors)
     def log(job_id: str, _: Viewer, lines: Annotated[int, Query(ge=1, le=10_000)] = 200) -> dict:
         path = Path(find(job_id).out_dir) / "job.log"
         text = path.read_text(errors="replace").splitlines()[-lines:] if path.exists() else []
         return {"lines": text}
 
-    @jobs.get("/{job_id}/artifacts", operation_id="listArtifacts")
+    @jobs.get("/{job_id}/artifacts", operation_id="listArtifacts", responses=get_errors)
     def artifacts(job_id: str, _: Viewer) -> dict:
         out = Path(find(job_id).out_dir)
         files = [p for p in sorted(out.rglob("*")) if p.is_file() and p.name.endswith((".h5", ".json", ".csv", ".md", ".png",
@@ -397,7 +444,7 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
         return {"artifacts": [{"name": str(p.relative_to(out)), "bytes": p.stat().st_size,
                                "href": f"/v1/jobs/{job_id}/artifacts/{p.relative_to(out)}"} for p in files]}
 
-    @jobs.get("/{job_id}/artifacts/{name:path}", operation_id="getArtifact")
+    @jobs.get("/{job_id}/artifacts/{name:path}", operation_id="getArtifact", responses=get_errors)
     def artifact(job_id: str, name: str, _: Viewer):
         out = Path(find(job_id).out_dir).resolve()
         path = (out / name).resolve()
@@ -405,13 +452,14 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
             raise HTTPException(404, f"no artifact {name!r} in job {job_id}")
         return FileResponse(path)
 
-    @jobs.delete("/{job_id}", status_code=204, operation_id="dismissJob")
+    @jobs.delete("/{job_id}", status_code=204, operation_id="dismissJob", responses=op_errors)
     def dismiss(job_id: str, _: Operator, files: bool = False) -> Response:
         with launcher.lock:
             job = find(job_id)
             if job.state not in FINAL:
-                raise HTTPException(409, {"detail": f"cannot dismiss a job that is {job.state.value}",
-                                          "status": job.state.value})
+                raise HTTPException(409, {"detail": f"cannot dismiss a job that is {job.state.value} (cancel it first, "
+                                                    f"or DELETE /jobs/{job_id}, which cancels and dismisses)",
+                                          "job_status": job.state.value})
             store.delete(job_id)
             if files:
                 shutil.rmtree(job.out_dir, ignore_errors=True)
@@ -419,5 +467,11 @@ def create_app(settings: Settings | None = None, launcher_factory=None) -> FastA
 
     app.include_router(cases)
     app.include_router(jobs)
+    svc = SimpleNamespace(find=store.get, create=create, act=act, dismiss=dismiss_job, store=store, stats=job_stats,
+                          public=lambda job: public(job, s.viewer_url), jobs_page=jobs_page, JobCreate=JobCreate,
+                          Viewer=Viewer, Operator=Operator, FINAL=FINAL)
+    app.include_router(ogc.router(svc))
+    make_doc = app.openapi
+    app.openapi = lambda: app.openapi_schema or problems.fix_openapi(make_doc())
     app.state.store, app.state.launcher = store, launcher
     return app

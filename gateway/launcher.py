@@ -159,7 +159,7 @@ class LocalLauncher:
 
     def tick(self) -> None:
         with self.lock:
-            jobs, _ = self.store.list(limit=10_000)
+            jobs, _ = self.store.list(limit=10_000, dismissed=True)
             busy = 0
             for j in jobs:
                 if j.state in (S.RUNNING, S.PAUSING):
@@ -170,7 +170,7 @@ class LocalLauncher:
             for j in sorted((j for j in jobs if j.state is S.QUEUED), key=lambda j: j.created_ns):
                 if busy + j.ranks * self.threads > self.cores and busy > 0:
                     break
-                self.start(self.store.get(j.id))
+                self.start(self.store.get(j.id, dismissed=True))
                 busy += j.ranks * self.threads
 
     def reconcile(self) -> None:

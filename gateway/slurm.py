@@ -156,7 +156,7 @@ class SlurmLauncher(LocalLauncher):
             return
         cancel = job.reason == CANCEL_REQUESTED
         super()._ended(job)
-        j = self.store.get(job.id)
+        j = self.store.get(job.id, dismissed=True)
         if cancel and j.state is not S.COMPLETED:  # whatever the run wrote (a checkpoint on SIGTERM...)
             self.store.update(job.id, state=S.CANCELLED, reason=None, resume=False)
         elif j.state is S.PAUSED and job.state in (S.RUNNING, S.QUEUED):  # not asked for: the time-limit signal
@@ -170,7 +170,7 @@ class SlurmLauncher(LocalLauncher):
     def tick(self) -> None:
         live = self.live()  # one squeue per tick, outside the lock the API needs
         with self.lock:
-            jobs, _ = self.store.list(limit=10_000)
+            jobs, _ = self.store.list(limit=10_000, dismissed=True)
             for j in jobs:
                 try:
                     self._tick_job(j, live)

@@ -114,7 +114,7 @@ def up(cfg: StackConfig) -> int:
             "data": str(cfg.data)}
     state.write_text(json.dumps(info, indent=1))
     print(f"slosh stack up (pid {p.pid}, data {cfg.data}):\n  jobs page  {base}/  (signed in: {base}/#token={token(cfg.data)})\n"
-          f"  REST API   {base}/v1  (docs {base}/docs)\n"
+          f"  REST API   {base}/  (OGC API - Processes; /v1 for the slosh clients; docs {base}/docs)\n"
           f"  viewer     rerun {info['rerun']}\n  web viewer {info['web_viewer']}\n"
           f"  token      {token(cfg.data)} (operator; {cfg.data}/gateway/tokens.json)\n"
           f"stop it with: slosh down --data {cfg.data}")
@@ -165,7 +165,12 @@ def api(data: Path, method: str, path: str, body: dict | None = None):
         with urllib.request.urlopen(req, timeout=30) as r:
             return json.loads(r.read() or b"null")
     except urllib.error.HTTPError as e:
-        raise ServiceError(f"{method} {path}: {e.code} {e.read().decode(errors='replace')}") from None
+        text = e.read().decode(errors="replace")
+        try:  # an RFC 9457 problem: its detail is the sentence
+            text = json.loads(text)["detail"]
+        except (ValueError, KeyError, TypeError):
+            pass
+        raise ServiceError(f"{method} {path}: {e.code} {text}") from None
 
 
 def job_body(case: str, overrides: list[str], ranks: int) -> dict:
@@ -203,15 +208,42 @@ def line(j: dict) -> str:
     return f"{j['jobID']:<40} {j['status']:<10} {prog}{imp}"
 
 
-def wait(data: Path, job: str) -> dict:
-    last = ""
+def _duration(s: float | None) -> str:
+    if s is None:
+        return "-"
+    return f"{s:.0f} s" if s < 90 else f"{s / 60:.1f} min" if s < 5400 else f"{s / 3600:.1f} h"
+
+
+def progress_line(j: dict) -> str:
+    """One line of a running job: state, simulated time of t_end, steps/s, ETA, impacts."""
+    p = j.get("progress")
+    text = f"{j['jobID']}: {j['status']}"
+    if p:
+        text += (f", t = {p['time']:.2f} of {p['t_end']:.2f} s ({100 * p['fraction']:.1f} %), "
+                 f"{p['steps_per_s']:.1f} steps/s, ETA {_duration(p['eta_s'])}")
+    if j.get("impacts") is not None:
+        text += f", {j['impacts']} impacts"
+    return text
+
+
+def wait(data: Path, job: str, out=None) -> dict:
+    """Follow the job to an end (or a pause): on a terminal one progress line rewritten in
+    place; elsewhere (a log) a line when the state changes and every 30 s."""
+    out = out or sys.stdout
+    tty, last_state, last_print, width = out.isatty(), None, 0.0, 0
     while True:
         j = api(data, "GET", f"/v1/jobs/{job}")
-        text = line(j)
-        if text != last:
-            print(text, flush=True)
-            last = text
-        if j["status"] in ("completed", "failed", "cancelled", "paused"):
+        text, now = progress_line(j), time.monotonic()
+        ended = j["status"] in ("completed", "failed", "cancelled", "paused")
+        if tty:
+            out.write("\r" + text.ljust(width) + ("\n" if ended else ""))
+            out.flush()
+            width = len(text)
+        elif j["status"] != last_state or now - last_print >= 30.0 or ended:
+            print(text, file=out, flush=True)
+            last_print = now
+        last_state = j["status"]
+        if ended:
             return j
         time.sleep(1.0)
 

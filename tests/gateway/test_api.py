@@ -189,10 +189,10 @@ def test_submit_pause_resume_complete_identical(gateway, tmp_path):
     time.sleep(3.0)
     code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/pause")
     assert code == 200 and j["status"] == "pausing"
-    assert call(base, "POST", f"/v1/jobs/{jid}/resume")[1]["detail"]["status"] == "pausing"  # 409 while pausing
+    assert call(base, "POST", f"/v1/jobs/{jid}/resume")[1]["job_status"] == "pausing"  # 409 while pausing
     wait_state(base, jid, {"paused"})
     code, body, _ = call(base, "POST", f"/v1/jobs/{jid}/pause")
-    assert code == 409 and body["detail"]["status"] == "paused"
+    assert code == 409 and body["job_status"] == "paused"
     code, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
     assert code == 200 and j["status"] == "queued"
     j = wait_state(base, jid, {"completed", "failed"})
@@ -413,7 +413,7 @@ def test_a_failed_job_resumes_from_its_checkpoint_unless_it_diverged(gateway):
     assert j["status"] == "failed" and "resume" not in j["actions"], j
     assert list((data / "jobs" / jid / "checkpoints").glob("ckpt_*.h5"))  # refused for the divergence, not for want of one
     st, j, _ = call(base, "POST", f"/v1/jobs/{jid}/resume")
-    assert st == 409 and "diverged" in j["detail"]["detail"] and j["detail"]["status"] == "failed", j
+    assert st == 409 and "diverged" in j["detail"] and j["job_status"] == "failed", j
 
 
 def test_a_start_that_fails_before_the_run_is_a_failed_job_saying_why(gateway):

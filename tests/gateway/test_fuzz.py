@@ -1,7 +1,10 @@
 """schemathesis against the gateway's OpenAPI document over a real HTTP server (uvicorn on
 127.0.0.1, the real app with the stand-in launcher of tests/gateway/standin.py): generated
-valid and invalid requests to every operation, with the operator's token and without, and
-never a 5xx."""
+valid and invalid requests to every operation (OGC API - Processes and /v1), with the
+operator's token and without, and every check schemathesis has (``--checks all``: no 5xx,
+documented status codes, content types and headers, responses that match their schemas,
+invalid data refused, valid data accepted, auth enforced, a dismissed job gone), with the one
+narrowing of tests/gateway/schemathesis.toml, which says why."""
 
 from __future__ import annotations
 
@@ -40,10 +43,11 @@ def standin(tmp_path):
 
 
 @pytest.mark.parametrize("token", [OP, None], ids=["operator", "no-token"])
-def test_schemathesis_finds_no_server_error(standin, token):
+def test_schemathesis_all_checks(standin, token):
     base, tmp = standin
     report = tmp / f"st-{'op' if token else 'anon'}.json"
-    cmd = [str(ST), "run", f"{base}/openapi.json", "--checks", "not_a_server_error", "--max-examples", "60",
+    cmd = [str(ST), "--config-file", str(Path(__file__).with_name("schemathesis.toml")), "run", f"{base}/openapi.json",
+           "--checks", "all", "--max-examples", "60",
            "--seed", "8", "--no-color", "--workers", "1", "--request-timeout", "20",
            "--report", "ndjson", "--report-ndjson-path", str(report)]
     if token:
@@ -59,4 +63,4 @@ def test_schemathesis_finds_no_server_error(standin, token):
     # every operation of the document was tested
     doc = json.loads(urllib.request.urlopen(f"{base}/openapi.json").read())
     n_ops = sum(len(v) for v in doc["paths"].values())
-    assert n_ops >= 15 and f"Tested: {n_ops}" in r.stdout, r.stdout[-3000:]
+    assert n_ops >= 25 and f"Tested: {n_ops}" in r.stdout, r.stdout[-3000:]
