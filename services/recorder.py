@@ -101,6 +101,7 @@ class JobRecording:
         self.pending: dict[tuple[str, int], float] = {}  # (tracker, first missing seq) -> when seen
         self.lost = 0
         self.close_at: float | None = None
+        self.ended = False  # the newest status was a final one (a resume clears it)
         self.next_n = 0
         # digests of the latest messages of each stream: a duplicate with other content is a conflict
         self.digests: dict[str, collections.OrderedDict] = {}
@@ -190,7 +191,13 @@ class JobRecording:
             for lo, _hi in tr.missing():
                 self.pending.setdefault((tkey, lo), time.monotonic())
         if state is not None:
-            self.close_at = time.monotonic() + self.cfg.close_after_final if state in _FINAL else None
+            self.ended = state in _FINAL
+            self.close_at = time.monotonic() + self.cfg.close_after_final if self.ended else None
+        elif self.ended and self.close_at is None:
+            # a message after the run ended and its segment closed (the analytics' final statistics
+            # come after its report, which can take longer than close_after_final): its segment
+            # closes the same way, not at segment_seconds
+            self.close_at = time.monotonic() + self.cfg.close_after_final
 
     def _conflict(self, tkey: str, env: Envelope, payload: bytes, first: str, second: str) -> None:
         """The same message number twice with different content: both cannot be the run's
