@@ -21,9 +21,8 @@ import uuid
 from argparse import ArgumentTypeError
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Annotated, Literal
-
 from types import SimpleNamespace
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, HTMLResponse
