@@ -168,10 +168,10 @@ def _inline(schema: dict) -> dict:
 
 def process_description(job_model: type[BaseModel], base: str) -> dict:
     """The process, with its inputs generated from the job request and case models."""
-    props = job_model.model_json_schema()["properties"]
-    required = set(job_model.model_json_schema().get("required", []))
+    model = job_model.model_json_schema()
+    required = set(model.get("required", []))
     inputs = {}
-    for name, schema in props.items():
+    for name, schema in model["properties"].items():
         schema = dict(schema)
         desc = schema.pop("description", name)
         schema.pop("title", None)
@@ -210,6 +210,10 @@ def router(svc) -> APIRouter:
 
     def base(request: Request) -> str:
         return str(request.base_url).rstrip("/")
+
+    def known(process_id: str) -> None:
+        if process_id != PROCESS:
+            raise ProblemError(404, f"no process {process_id!r} (there is {PROCESS!r})", type=OGC + "no-such-process")
 
     def find(job_id: str):
         job = svc.find(job_id)
@@ -268,8 +272,7 @@ def router(svc) -> APIRouter:
     @get("/processes/{process_id}", operation_id="getProcessDescription", response_model=Process,
            responses={**auth, **problems.responses(404)})
     def process(process_id: str, request: Request, _: Viewer) -> dict:
-        if process_id != PROCESS:
-            raise ProblemError(404, f"no process {process_id!r} (there is {PROCESS!r})", type=OGC + "no-such-process")
+        known(process_id)
         return process_description(svc.JobCreate, base(request))
 
     @post("/processes/{process_id}/execution", operation_id="execute", status_code=201,
@@ -281,8 +284,7 @@ def router(svc) -> APIRouter:
                 prefer: Annotated[str | None, Header(description="respond-async (the only mode: it may be left out)")] = None
                 ) -> StatusInfo:
         """Run the process asynchronously (the only mode: a run takes minutes to weeks)."""
-        if process_id != PROCESS:
-            raise ProblemError(404, f"no process {process_id!r} (there is {PROCESS!r})", type=OGC + "no-such-process")
+        known(process_id)
         if body.subscriber is not None:
             raise ProblemError(400, "subscriber: callbacks are not supported; poll the job's status")
         job = svc.create(body.inputs, bad_status=400)

@@ -113,12 +113,15 @@ def install(app: FastAPI, *, bad_request_prefixes: tuple[str, ...] = ()) -> None
         return problem(request.url.path, status, text, errors=items)
 
 
+#: the error statuses the gateway documents, each sent as a problem
+ERRORS = {400: "the request is not valid", 401: "no bearer token, or an unknown one", 403: "the token's role may not do this",
+          404: "no such resource", 409: "the job's state refuses this", 410: "gone", 413: "the request body is too large",
+          422: "the request is not valid"}
+
+
 def responses(*codes: int) -> dict:
     """The OpenAPI ``responses`` entries of these error statuses, each a problem."""
-    what = {400: "the request is not valid", 401: "no bearer token, or an unknown one", 403: "the token's role may not do this",
-            404: "no such resource", 409: "the job's state refuses this", 410: "gone", 413: "the request body is too large",
-            422: "the request is not valid"}
-    return {c: {"model": Problem, "description": what.get(c, HTTPStatus(c).phrase),
+    return {c: {"model": Problem, "description": ERRORS.get(c, HTTPStatus(c).phrase),
                 "content": {MEDIA: {"schema": {"$ref": "#/components/schemas/Problem"}}}} for c in codes}
 
 
@@ -128,7 +131,7 @@ def fix_openapi(doc: dict) -> dict:
     for path in doc.get("paths", {}).values():
         for op in path.values():
             for code, resp in op.get("responses", {}).items():
-                if code in ("400", "401", "403", "404", "409", "410", "413", "422"):
+                if code.isdigit() and int(code) in ERRORS:
                     resp["content"] = {MEDIA: {"schema": {"$ref": "#/components/schemas/Problem"}}}
     schemas = doc.get("components", {}).get("schemas", {})
     for name in ("HTTPValidationError", "ValidationError"):
