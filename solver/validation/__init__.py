@@ -47,10 +47,12 @@ class CaseResult:
         return all(c.passed for c in self.checks)
 
 
-#: standing-wave resolutions (H/dr): the issue's lists; the first is the quick one
+#: standing-wave resolutions (H/dr) and criteria, issue 34's decision 1: ``quick`` the
+#: resolutions --quick runs, ``amplitude`` the floor of the amplitude after 10 periods by H/dr
+#: (elsewhere reported), ``period_at`` where the period is checked (elsewhere reported)
 STANDING_WAVE = {
-    2: {"resolutions": (20, 40, 80), "damping_at": 40, "min_amplitude": 0.85},
-    3: {"resolutions": (12, 16, 24), "damping_at": 16, "min_amplitude": 0.60},
+    2: {"resolutions": (20, 40, 80), "quick": (40,), "amplitude": {20: 0.70, 40: 0.85}, "period_at": (20, 40, 80)},
+    3: {"resolutions": (12, 16, 24), "quick": (12,), "amplitude": {16: 0.60}, "period_at": (12, 24)},
 }
 PERIODS = 10
 PERIOD_TOL = 0.01
@@ -58,7 +60,7 @@ PERIOD_TOL = 0.01
 
 def standing_wave_case(dims: int, quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
     spec = STANDING_WAVE[dims]
-    res = spec["resolutions"][:1] if quick else spec["resolutions"]
+    res = spec["quick"] if quick else spec["resolutions"]
     T0 = sw.theory_period(dims)
     out = CaseResult(f"standing-wave-{dims}d",
                      f"first sloshing mode, free decay over {PERIODS} periods, {dims}D "
@@ -81,11 +83,13 @@ def standing_wave_case(dims: int, quick: bool, log, scheme: dict) -> tuple[CaseR
             "pair_evaluations_per_simulated_s": d.pair_evals / sim_time,
         })
         series[hdr] = (d.t / T0, d.a / d.a[0], fit)
-        out.checks.append(Check(f"period error at H/dr {hdr}", fit.period / T0 - 1.0, 0.0,
-                                f"|T/T_linear - 1| <= {PERIOD_TOL:g}", abs(fit.period / T0 - 1.0) <= PERIOD_TOL))
-        if hdr == spec["damping_at"] or (quick and hdr == res[0]):
+        if hdr in spec["period_at"]:
+            out.checks.append(Check(f"period error at H/dr {hdr}", fit.period / T0 - 1.0, 0.0,
+                                    f"|T/T_linear - 1| <= {PERIOD_TOL:g}", abs(fit.period / T0 - 1.0) <= PERIOD_TOL))
+        floor = spec["amplitude"].get(hdr)
+        if floor is not None:
             out.checks.append(Check(f"amplitude after {PERIODS} periods at H/dr {hdr}", amp10, None,
-                                    f">= {spec['min_amplitude']:g}", amp10 >= spec["min_amplitude"]))
+                                    f">= {floor:g}", amp10 >= floor))
     if not quick:
         errs = [abs(r["period_error"]) for r in out.runs]
         out.checks.append(Check("period error does not grow as dr shrinks", errs[-1], errs[0],
@@ -99,30 +103,47 @@ def standing_wave_case(dims: int, quick: bool, log, scheme: dict) -> tuple[CaseR
     return out, series
 
 
-#: Buchner P1 resolutions (H/dr); the first is the quick one
-BUCHNER = {"resolutions": (40, 80, 160), "rms_at": 40, "rms_tol": 0.15, "arrival_tol": 0.1, "plateau_tol": 0.10,
-           "peak_change_tol": 0.10}
+#: the dam break, issue 34's decision 2: the criteria on De Courcy et al. (2024)'s sensors at
+#: ``rms_at`` (``rms_tol`` at every sensor, the RMS not growing from the coarser resolution, the
+#: impact peak at 6 and 30 mm within ``peak_tol``), Buchner's arrival and plateau at every
+#: resolution; the first is the quick one
+BUCHNER = {"resolutions": (40, 80), "rms_at": 80, "rms_tol": 0.15, "arrival_tol": 0.1, "plateau_tol": 0.10,
+           "peak_tol": 0.25, "peak_sensors": ("P1", "P2")}
 
-#: per dims, the coarsest H/dr (H the water depth) at which every criterion of the suite is
-#: stated: 2D the damping of the standing wave and the Buchner history at H/dr 40, 3D the
+#: per dims, the coarsest H/dr (H the water depth) at which the suite's criteria are stated:
+#: 2D the damping of the standing wave at H/dr 40 (the dam break's criteria at H/dr 80 are about
+#: convergence: the validated 2D resolution stays H/dr 40 while its H/dr 40 checks pass), 3D the
 #: damping at H/dr 16. Every full built-in case runs at or above it with the default scheme
 #: (tests/solver/test_builtin_cases.py); the -quick cases are plumbing and may be coarser.
-VALIDATED_H_OVER_DR = {
-    2: max(STANDING_WAVE[2]["damping_at"], BUCHNER["rms_at"]),
-    3: STANDING_WAVE[3]["damping_at"],
-}
+VALIDATED_H_OVER_DR = {2: 40, 3: 16}
 
 
 def buchner_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
     res = BUCHNER["resolutions"][:1] if quick else BUCHNER["resolutions"]
     exp, dsph, dc = db.reference()
+    # the arrival against converged 2D solutions at the heights read: Marrone's H/dx 320 at 0.12 m and De
+    # Courcy's at their sensors; Buchner's record (at 0.16 m) is reported: no converged 2D solution meets it
+    # (Marrone's H/dx 320 at 0.12 m rises 0.05 after it, De Courcy's at 0.16 m 0.32 after)
     t_arr = db.arrival(exp[:, 0], exp[:, 1])
+    t_arr_dsph = db.arrival(dsph[:, 0], dsph[:, 4])
+    t_arr_dc = {k: db.arrival(dc[k][:, 0], dc[k][:, 1]) for k in db.DE_COURCY}
     plateau_exp = db.window_mean(exp[:, 0], exp[:, 1], db.PLATEAU)
-    out = CaseResult("buchner-p1", "dam break (column 1.2 x 0.6 m, tank 3.22 m), pressure on the downstream wall "
-                     "over a 9 mm sensor: P1 at z = 0.2 H = 0.12 m (where 2D simulations read Buchner's P1) against "
-                     "Buchner (2002) and delta-SPH (Marrone et al. 2011); at De Courcy et al. (2024)'s sensors, 6, 30, 60 "
-                     "and 160 mm (the last at P1's own height), against their delta-SPH at H/dx 400 (reported, no "
-                     "criterion); probes read the wall's load; see solver/validation/dam_break.py")
+    peak_dc = {k: db.impact_peak(dc[k][:, 0], dc[k][:, 1]) for k in BUCHNER["peak_sensors"]}
+    out = CaseResult("buchner-p1", "dam break (column 1.2 x 0.6 m, tank 3.22 m, c0 50 m/s by eq. (3)), pressure on "
+                     "the downstream wall. Criteria (issue 34, decision 2): at De Courcy et al. (2024)'s sensors (6, 30, "
+                     "60, 160 mm, 8.4 mm faces; their delta-SPH at H/dx 400) the relative RMS of P* over t* "
+                     f"{db.DC_HISTORY[0]:g}-{db.DC_HISTORY[1]:g} (uniform grid, the impact included) <= "
+                     f"{BUCHNER['rms_tol']:g} at H/dr {BUCHNER['rms_at']} and not growing from H/dr 40, and the impact "
+                     f"peak (P* averaged over {db.PEAK_WINDOW:g} in t*) at 6 and 30 mm within "
+                     f"{100 * BUCHNER['peak_tol']:g} % of theirs at H/dr {BUCHNER['rms_at']}; at every resolution the arrival "
+                     f"within {BUCHNER['arrival_tol']:g} in t* of converged 2D solutions at the same heights (De Courcy's "
+                     "four sensors; P1, read at z = 0.2 H = 0.12 m where 2D simulations read Buchner's P1, against Marrone "
+                     "et al. (2011)'s delta-SPH at H/dx 320) and the plateau within 10 % of Buchner (2002)'s experiment. "
+                     "Reported: the arrival after Buchner's record, taken at 0.16 m, which no converged 2D solution meets. "
+                     "Reported, no criterion: P1 against Marrone et al. (2011)'s delta-SPH at the same H/dx over heights "
+                     "0.10-0.16 m. These references are single-resolution third-party digitisations. The H/dr 80 "
+                     "criteria are about convergence: the validated 2D resolution for the LNG cases stays H/dr 40 as "
+                     "long as its H/dr 40 checks pass. Probes read the wall's load; see solver/validation/dam_break.py")
     series = {}
     for hdr in res:
         case = db.buchner_case(hdr, scheme=scheme)
@@ -131,32 +152,52 @@ def buchner_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]:
         t, p = r.t_star, r.p_star
         sim_time = case.time.t_end
         run = {"H_over_dr": hdr, "scheme": _scheme(case), "particles": r.particles, "steps": len(t),
-               "arrival_t_star": db.arrival(t, p), "first_peak": db.window_max(t, p, db.FIRST_PEAK),
+               "arrival_t_star": db.arrival(t, p), "arrival_after_buchner": db.arrival(t, p) - t_arr,
+               **{f"arrival_t_star_{1000 * z:g}mm": db.arrival(t, r.p_dc[:, j]) for j, z in enumerate(db.DE_COURCY.values())},
+               "first_peak": db.window_max(t, p, db.FIRST_PEAK),
                "plateau": db.window_mean(t, p, db.PLATEAU), "dry_while_wet": r.dry_while_wet,
-               **{f"rms_vs_de_courcy_{1000 * z:g}mm": db.rms_relative(t, r.p_dc[:, j], dc[k][:, 0], dc[k][:, 1], db.HISTORY)
+               **{f"rms_vs_de_courcy_{1000 * z:g}mm": db.rms_uniform(t, r.p_dc[:, j], dc[k][:, 0], dc[k][:, 1], db.DC_HISTORY)
                   for j, (k, z) in enumerate(db.DE_COURCY.items())},
+               **{f"impact_peak_{1000 * db.DE_COURCY[k]:g}mm": db.impact_peak(t, r.p_dc[:, list(db.DE_COURCY).index(k)])
+                  for k in BUCHNER["peak_sensors"]},
                "cpu_s": r.cpu_s, "cpu_s_per_simulated_s": r.cpu_s / sim_time,
                "pair_evaluations_per_simulated_s": r.pair_evals / sim_time}
         col = {40: 2, 80: 3}.get(hdr)
         if col is not None:
-            run["rms_vs_delta_sph"] = db.rms_relative(t, p, dsph[:, 0], dsph[:, col], db.HISTORY)
+            band = [db.rms_relative(t, r.p_band[:, j], dsph[:, 0], dsph[:, col], db.HISTORY) for j in range(len(db.BAND))]
+            run["rms_vs_delta_sph_band"] = band
+            run["rms_vs_delta_sph_0.10-0.16m"] = f"{min(band):.3f}-{max(band):.3f}"
         out.runs.append(run)
         series[hdr] = (t, p, r.p_dc)
-        out.checks.append(Check(f"arrival t* at H/dr {hdr}", run["arrival_t_star"], t_arr,
-                                f"|t* - t*_exp| <= {BUCHNER['arrival_tol']:g} (P* > {db.ARRIVAL_LEVEL:g})",
-                                abs(run["arrival_t_star"] - t_arr) <= BUCHNER["arrival_tol"]))
+        out.checks.append(Check(f"arrival t* at 0.12 m at H/dr {hdr}", run["arrival_t_star"], t_arr_dsph,
+                                f"|t* - t*_delta-SPH H/dx 320| <= {BUCHNER['arrival_tol']:g} (P* > {db.ARRIVAL_LEVEL:g})",
+                                abs(run["arrival_t_star"] - t_arr_dsph) <= BUCHNER["arrival_tol"]))
+        late = max(abs(run[f"arrival_t_star_{1000 * z:g}mm"] - t_arr_dc[k]) for k, z in db.DE_COURCY.items())
+        out.checks.append(Check(f"arrival t* at De Courcy's four sensors at H/dr {hdr} (largest difference)", late, 0.0,
+                                f"<= {BUCHNER['arrival_tol']:g} at each (P* > {db.ARRIVAL_LEVEL:g})",
+                                late <= BUCHNER["arrival_tol"]))
         out.checks.append(Check(f"plateau mean P* (t* 3-5.5) at H/dr {hdr}", run["plateau"], plateau_exp,
                                 f"within {100 * BUCHNER['plateau_tol']:g} % of the experiment",
                                 abs(run["plateau"] / plateau_exp - 1) <= BUCHNER["plateau_tol"]))
         out.checks.append(Check(f"zero readings while a particle within h presses on the wall, H/dr {hdr}", r.dry_while_wet, 0, "= 0",
                                 r.dry_while_wet == 0))
         if hdr == BUCHNER["rms_at"]:
-            out.checks.append(Check(f"RMS vs delta-SPH H/dx {hdr} (t* 2.6-5.5)", run["rms_vs_delta_sph"], None,
-                                    f"<= {BUCHNER['rms_tol']:g}", run["rms_vs_delta_sph"] <= BUCHNER["rms_tol"]))
+            for k, z in db.DE_COURCY.items():
+                v = run[f"rms_vs_de_courcy_{1000 * z:g}mm"]
+                out.checks.append(Check(f"RMS vs De Courcy {k} ({1000 * z:g} mm) at H/dr {hdr}", v, None,
+                                        f"<= {BUCHNER['rms_tol']:g}", v <= BUCHNER["rms_tol"]))
+            for k in BUCHNER["peak_sensors"]:
+                mm = f"{1000 * db.DE_COURCY[k]:g}"
+                v = run[f"impact_peak_{mm}mm"]
+                out.checks.append(Check(f"impact peak at {mm} mm at H/dr {hdr}", v, peak_dc[k],
+                                        f"within {100 * BUCHNER['peak_tol']:g} % of De Courcy's",
+                                        abs(v / peak_dc[k] - 1) <= BUCHNER["peak_tol"]))
     if len(out.runs) >= 2:
-        a, b = out.runs[-2]["first_peak"], out.runs[-1]["first_peak"]
-        out.checks.append(Check("first peak change between the two finest", abs(b / a - 1), None,
-                                f"< {BUCHNER['peak_change_tol']:g}", abs(b / a - 1) < BUCHNER["peak_change_tol"]))
+        a, b = out.runs[-2], out.runs[-1]
+        for k, z in db.DE_COURCY.items():
+            key = f"rms_vs_de_courcy_{1000 * z:g}mm"
+            out.checks.append(Check(f"RMS vs De Courcy {k} from H/dr {a['H_over_dr']} to {b['H_over_dr']}", b[key], a[key],
+                                    "not growing (<= the coarser's)", b[key] <= a[key]))
     return out, series
 
 
@@ -234,7 +275,7 @@ def report_markdown(results: list[CaseResult], meta: dict) -> str:
                          f"{'pass' if c.passed else '**FAIL**'} |")
     for r in results:
         lines += ["", f"## {r.name}", "", r.description, "", f"![{r.name}]({r.plot})", ""]
-        keys = [k for k in r.runs[0] if k not in ("scheme", "per_period_error")]
+        keys = [k for k in r.runs[0] if k not in ("scheme", "per_period_error") and not isinstance(r.runs[0][k], list)]
         lines += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
         for u in r.runs:
             lines.append("| " + " | ".join(_fmt(u[k]) for k in keys) + " |")

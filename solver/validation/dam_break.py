@@ -11,7 +11,14 @@ P* = p / (rho g H) against t* = t sqrt(g / H), at two points of the downstream w
   the experiment over t* 2.6-3.4: De Courcy et al. (2024) at H/dx 400 and TrixiParticles'
   WCSPH at H/dx 40-320, so the record is not comparable at 0.16 m in 2D.
 - De Courcy et al. (2024)'s four sensors at 6, 30, 60 and 160 mm (8.4 mm faces, the last at
-  P1's own height), against their converged delta-SPH at H/dx 400 (reported, no criterion).
+  P1's own height), against their converged delta-SPH at H/dx 400: the criteria of issue 34's
+  decision 2 (``solver.validation.buchner_case``), the relative RMS of P* on a uniform t* grid
+  over ``DC_HISTORY`` (the reference 0 before its first row) and the impact peak, P* averaged
+  over a moving window of ``PEAK_WINDOW`` in t*.
+- P1 against Marrone et al. (2011) over the band of heights ``BAND`` (0.10-0.16 m, 9 mm faces):
+  reported, no criterion (nobody can confirm the height at which their P1 was read).
+
+These references are single-resolution third-party digitisations.
 
 Probes read the wall's load (``output.probe_reading = "wall-load"``), what a transducer in
 the wall measures.
@@ -60,9 +67,18 @@ SENSOR = 0.009  # sensor diameter [m]
 #: Buchner's P1 height), with their 8.4 mm face
 DE_COURCY = {"P1": 0.006, "P2": 0.030, "P3": 0.060, "P4": 0.160}
 DE_COURCY_SENSOR = 0.0084
-#: t* windows of the issue's criteria
+#: t* windows of the issue's criteria: HISTORY for P1 against delta-SPH (Marrone), DC_HISTORY for
+#: De Courcy's sensors (the impact included), FIRST_PEAK where the impact peak is looked for
 HISTORY = (2.6, 5.5)
+DC_HISTORY = (2.3, 5.5)
 FIRST_PEAK = (2.3, 3.2)
+#: the uniform t* grid of the RMS and the moving window of the impact peak
+GRID_STEP = 0.001
+PEAK_WINDOW = 0.02
+#: P1's band of heights [m] (9 mm faces) read against Marrone's curve; P1 itself is the second
+BAND = (0.10, 0.2 * H, 0.14, 0.16)
+#: eq. (3) of the paper: c0 >= 10 U_max, the surge front's U_max about 2 sqrt(g H) = 4.9 m/s
+C0 = 50.0
 PLATEAU = (3.0, 5.5)
 #: P* above which the sensor counts as hit (the arrival time)
 ARRIVAL_LEVEL = 0.1
@@ -72,7 +88,7 @@ def buchner_case(H_over_dr: float, t_star_end: float = 6.0, scheme: dict | None 
     return build_case({
         "name": "buchner-p1", "dims": 2,
         "description": f"dam break, Buchner (2002) P1, H/dr {H_over_dr:g}",
-        "fluid": {"c0": 30.0},  # >= 10 sqrt(g H) = 24 m/s, eq. (3)
+        "fluid": {"c0": C0},
         "tank": {"breadth": 3.22, "height": 2.0},
         "water": {"kind": "column", "y": [0.0, 1.2], "z": [0.0, H]},
         "resolution": {"H_over_dr": H_over_dr, **(scheme or {})},
@@ -80,7 +96,9 @@ def buchner_case(H_over_dr: float, t_star_end: float = 6.0, scheme: dict | None 
         # the experiment's 9 mm sensor (Buchner 2002), averaged over
         "probes": [{"name": "P1", "position": list(P1), "normal": [-1.0, 0.0], "size": SENSOR}]
         + [{"name": f"DC-{k}", "position": [3.22, z], "normal": [-1.0, 0.0], "size": DE_COURCY_SENSOR}
-           for k, z in DE_COURCY.items()],
+           for k, z in DE_COURCY.items()]
+        + [{"name": f"band-{z:g}", "position": [3.22, z], "normal": [-1.0, 0.0], "size": SENSOR}
+           for z in BAND if z != P1[1]],
     })
 
 
@@ -89,6 +107,7 @@ class Impact:
     t_star: np.ndarray
     p_star: np.ndarray  # at P1 (0.2 H)
     p_dc: np.ndarray  # (n, 4) at De Courcy's sensors P1-P4 (6, 30, 60, 160 mm)
+    p_band: np.ndarray  # (n, len(BAND)) at the heights of BAND (P1's the second)
     dry_while_wet: int  # samples that read 0 while a particle within h of the sensor presses on the wall
     cpu_s: float
     particles: int
@@ -110,7 +129,9 @@ def run_impact(case: Case) -> Impact:
 
     cpu, pairs = run_measured(sim, record)
     ps = np.array(ps)
-    return Impact(np.array(ts), ps[:, 0], ps[:, 1:], int(sum(dry)), cpu, sim.n, pairs)
+    nd = len(DE_COURCY)
+    band = np.column_stack([ps[:, 0], ps[:, 1 + nd:]])[:, [1, 0, 2, 3]]  # probes P1, 0.10, 0.14, 0.16 in BAND order
+    return Impact(np.array(ts), ps[:, 0], ps[:, 1:1 + nd], band, int(sum(dry)), cpu, sim.n, pairs)
 
 
 def _pressed_within_h(sim: Simulation, probe: np.ndarray) -> bool:
@@ -181,6 +202,26 @@ def rms_relative(t, p, tr, pr, w) -> float:
     s = (tr >= w[0]) & (tr <= w[1])
     d = np.interp(tr[s], t, p) - pr[s]
     return float(np.sqrt(np.mean(d**2)) / np.sqrt(np.mean(pr[s] ** 2)))
+
+
+def rms_uniform(t, p, tr, pr, w, step: float = GRID_STEP) -> float:
+    """Relative RMS of (simulation - reference) on a uniform t grid over the window, the
+    reference 0 before its first row (it starts at the impact), over the reference's RMS there."""
+    grid = np.arange(w[0], w[1] + 0.5 * step, step)
+    ref = np.interp(grid, tr, pr, left=0.0)
+    d = np.interp(grid, t, p) - ref
+    return float(np.sqrt(np.mean(d**2)) / np.sqrt(np.mean(ref**2)))
+
+
+def impact_peak(t, p, w=FIRST_PEAK, window: float = PEAK_WINDOW, step: float = GRID_STEP / 4) -> float:
+    """The impact peak: the largest P* in the window once averaged over a moving window of
+    ``window`` in t* (on a uniform grid of ``step``; a reference is 0 before its first row)."""
+    grid = np.arange(w[0] - window, w[1] + window + 0.5 * step, step)
+    q = np.interp(grid, t, p, left=0.0)
+    k = max(1, int(round(window / step)))
+    mean = np.convolve(q, np.ones(k) / k, mode="same")
+    inside = (grid >= w[0]) & (grid <= w[1])
+    return float(mean[inside].max())
 
 
 def martin_moyce_front(a_over_dr: float = 20.0, scheme: dict | None = None) -> tuple[np.ndarray, np.ndarray, float]:

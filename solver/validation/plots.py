@@ -43,7 +43,7 @@ def standing_wave(series: dict, dims: int, T0: float, path: Path) -> None:
 def buchner(series: dict, exp: np.ndarray, dsph: np.ndarray, dc: dict, path: Path) -> None:
     """Wall pressure histories: P1 (0.2 H) against the experiment and delta-SPH at H/dx
     40/80/320; De Courcy et al. (2024)'s four sensors against their H/dx 400; runs overlaid."""
-    from solver.validation.dam_break import DE_COURCY, HISTORY
+    from solver.validation.dam_break import DC_HISTORY, DE_COURCY, HISTORY
 
     fig = plt.figure(figsize=(12, 12), constrained_layout=True)
     grid = fig.add_gridspec(3, 2, height_ratios=(1.3, 1, 1))
@@ -62,8 +62,8 @@ def buchner(series: dict, exp: np.ndarray, dsph: np.ndarray, dc: dict, path: Pat
         bx.set_title(f"De Courcy's {k}: z = {1000 * z:g} mm, 8.4 mm face", fontsize=10)
     ax.set_title("Dam break, downstream wall: P1 read at z = 0.2 H = 0.12 m (9 mm face), as 2D simulations "
                  "compare with Buchner's P1", fontsize=10)
-    for a in (ax, *small):
-        a.axvspan(*HISTORY, color="tab:blue", alpha=0.05, label=f"RMS window t* {HISTORY[0]:g}-{HISTORY[1]:g}")
+    for a, w in ((ax, HISTORY), *((b, DC_HISTORY) for b in small)):
+        a.axvspan(*w, color="tab:blue", alpha=0.05, label=f"RMS window t* {w[0]:g}-{w[1]:g}")
         a.set_xlim(2.0, 6.0)
         a.set_ylabel("P* = p / (rho g H)")
         a.legend(fontsize=7, loc="upper right")

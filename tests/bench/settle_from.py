@@ -3,7 +3,7 @@ then the still level and the floor pressure against the same readings at t = 0
 (``solver.validation.long.still_reading``), with the geometric volume (``long.cells_size``)
 before and after (issue 34: how far has the field spread by time T?).
 
-    python -m tests.bench.settle_from RUN_DIR --at T [--settle 10] [--tau 0.5] [--set KEY=VALUE ...]
+    python -m tests.bench.settle_from RUN_DIR --at T [--settle 10] [--tau 0.5] [--set KEY=VALUE ...] [--states F.npz]
 
 RUN_DIR is a ``slosh run`` directory (its newest checkpoint's case and its ``snapshots/``); the
 snapshot nearest T is settled with the run's own scheme (a case stored before a scheme field
@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=float, default=10.0, help="settling time [s] (default 10)")
     ap.add_argument("--tau", type=float, default=0.5, help="velocity relaxation time while settling [s] (default 0.5)")
     ap.add_argument("--set", action="append", default=[], help="case overrides, e.g. resolution.collisions=0.4")
+    ap.add_argument("--states", type=Path, help="save the settled pos, vol here (.npz, for tests.bench.settled_field)")
     a = ap.parse_args(argv)
     ck = checkpoint.newest_valid(a.run_dir / "checkpoints", log=lambda *_: None)
     case = build_case(apply_overrides(checkpoint_case(ck.case), a.set))
@@ -58,6 +59,8 @@ def main(argv=None) -> int:
     n = sim.n
     level, floor = still_reading(sim)
     after, _ = cells_size(sim.p.pos[:n], sim.p.vol[:n], case.dr, case.dims)
+    if a.states:
+        np.savez(a.states, pos=sim.p.pos[:n], vol=sim.p.vol[:n], gid=sim.p.gid[:n])
     H, rgh = case.water_depth, case.fluid.rho0 * case.fluid.g * case.water_depth
     paired, closest = sim.spacing()
     print(json.dumps({"run": str(a.run_dir), "snapshot": path.name, "t": t, "settle_s": a.settle, "tau_s": a.tau,

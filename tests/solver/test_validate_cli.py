@@ -12,8 +12,9 @@ import pytest
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("validation")
-    # not the 3D standing wave: ~20 CPU-minutes even at its coarsest (see the README); not
-    # martin-moyce, which tests/solver/test_validation.py runs through the same function
+    # not the 3D standing wave: 412 CPU-s even at its coarsest (one thread, docs/validation/
+    # quick-defaults/); not martin-moyce, which tests/solver/test_validation.py runs through the
+    # same function
     proc = subprocess.run([sys.executable, "-m", "services.cli", "validate", "--quick", "--case", "standing-wave-2d",
                            "--case", "buchner-p1", "--out", str(out)], capture_output=True, text=True, timeout=1800)
     return out, proc
@@ -25,7 +26,7 @@ def test_validate_writes_report_json_and_plots(quick):
     data = json.loads((out / "validation.json").read_text())
     assert data["meta"]["mode"] == "quick"
     wave, p1 = data["cases"]
-    assert wave["name"] == "standing-wave-2d" and [r["H_over_dr"] for r in wave["runs"]] == [20]
+    assert wave["name"] == "standing-wave-2d" and [r["H_over_dr"] for r in wave["runs"]] == [40]
     assert p1["name"] == "buchner-p1" and [r["H_over_dr"] for r in p1["runs"]] == [40]
     for case in (wave, p1):
         for c in case["checks"]:
@@ -38,15 +39,19 @@ def test_validate_writes_report_json_and_plots(quick):
     assert len(wave["runs"][0]["per_period_error"]) >= 8
     assert 2.3 < p1["runs"][0]["arrival_t_star"] < 3.0 and 0.0 < p1["runs"][0]["plateau"] < 1.5
     assert all(0.0 < p1["runs"][0][f"rms_vs_de_courcy_{z}mm"] < 1.0 for z in (6, 30, 60, 160))
+    assert len(p1["runs"][0]["rms_vs_delta_sph_band"]) == 4 and p1["runs"][0]["impact_peak_6mm"] > 0.0
+    # decisions 1 and 2 of issue 34: at the quick H/dr 40 the wave's period and amplitude, the dam
+    # break's arrival (against converged 2D solutions), plateau and no dry reading; De Courcy's RMS
+    # and peaks are H/dr 80 criteria
+    assert [c["figure"] for c in wave["checks"]] == ["period error at H/dr 40", "amplitude after 10 periods at H/dr 40"]
+    assert [c["figure"] for c in p1["checks"]] == [
+        "arrival t* at 0.12 m at H/dr 40", "arrival t* at De Courcy's four sensors at H/dr 40 (largest difference)",
+        "plateau mean P* (t* 3-5.5) at H/dr 40",
+        "zero readings while a particle within h presses on the wall, H/dr 40"]
     report = (out / "report.md").read_text()
     assert all(name in report for name in ("standing-wave-2d", "buchner-p1", wave["plot"], p1["plot"]))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 34 is open: at the defaults (riemann-lowdiss wall, h/dr 2.0, no "
-                   "shifting and close-pair collisions at 0.4 dr in 2D) the 2D first mode is within 0.2 % but keeps "
-                   "59 % of its amplitude after 10 periods at H/dr 20 (the 0.85 of H/dr 40 applied at the quick "
-                   "resolution), and the dam-break P1 history (the wall's load at 0.12 m) is 27 % RMS off delta-SPH "
-                   "(De Courcy's four sensors 12-20 %); strict, so this turns into a failure the day the defaults pass")
 def test_validate_quick_passes_at_the_defaults(quick):
     out, proc = quick
     assert proc.returncode == 0, proc.stdout

@@ -79,3 +79,19 @@ def test_momentum_conserved_without_gravity_and_walls():
         assert sim.diagnostics().outside == 0 and len(sim.fw_list) == 0  # no wall in reach
     p1 = (sim.p.mass[:, None] * sim.p.vel).sum(axis=0)
     assert np.all(np.abs(p1 - p0) < 1e-12 * scale)
+
+
+def test_the_dam_break_measures_of_decision_2():
+    """The uniform-grid RMS reads the reference as 0 before its first row (an early rise counts),
+    and the impact peak is the moving average's: a 0.01-wide box of height 1 reads 0.5 over 0.02."""
+    from solver.validation.dam_break import impact_peak, rms_uniform
+
+    tr = np.linspace(2.5, 5.5, 3001)
+    pr = np.minimum(1.0, (tr - 2.5) / 0.01)  # the digitisations start at 0, at the impact
+    t = np.linspace(2.0, 6.0, 4001)
+    assert rms_uniform(t, np.interp(t, tr, pr, left=0.0), tr, pr, (2.3, 5.5)) == pytest.approx(0.0, abs=1e-6)
+    early = np.where(t >= 2.3, 1.0, 0.0)  # rises 0.2 before the reference: 0.2 of 3.2 of the window reads 1 against 0
+    assert rms_uniform(t, early, tr, pr, (2.3, 5.5)) == pytest.approx(math.sqrt(0.2 / 3.0), rel=0.02)
+    box = np.where((t >= 2.800) & (t < 2.810), 1.0, 0.0)
+    assert impact_peak(t, box) == pytest.approx(0.5, rel=0.05)
+    assert impact_peak(t, np.where(t >= 2.5, 0.7, 0.0)) == pytest.approx(0.7, rel=1e-9)
