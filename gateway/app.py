@@ -60,6 +60,7 @@ class Settings(BaseSettings):
     slurm_options: str = ""  # extra sbatch options, e.g. "--partition=compute --account=lng"
     slurm_time: str = ""  # --time of each submission, e.g. 2-00:00:00 (a checkpoint comes before it)
     slurm_grace: int = 300  # [s] before the time limit: checkpoint, exit, resubmit
+    slurm_poll: float = Field(2.0, gt=0)  # [s] between the launcher's squeue calls (2 s is gentle on slurmctld)
     viewer_url: str = ""  # the Rerun web viewer the jobs page links to (`slosh up` sets it)
     #: memory a Slurm job may use, e.g. 64GiB (a submission whose estimate exceeds it is refused;
     #: empty: not checked, Slurm's own limit applies); local runs are checked against this host's

@@ -41,18 +41,21 @@ class SlurmError(RuntimeError):
 
 class SlurmLauncher(LocalLauncher):
     def __init__(self, store: JobStore, *, connect: str | None = None, threads: int = 1, template: Path | None = None,
-                 options: str = "", time_limit: str = "", grace: int = 300, kill_wait: float = 60.0):
+                 options: str = "", time_limit: str = "", grace: int = 300, kill_wait: float = 60.0,
+                 poll: float = 2.0):
         super().__init__(store, cores=None, connect=connect, threads=threads)
         self.template = Template((template or TEMPLATE).read_text())
         self.options = shlex.split(options)
         self.time_limit = time_limit
         self.grace = grace
         self.kill_wait = kill_wait
+        self.poll = poll  # [s] between ticks (one squeue each)
 
     @classmethod
     def from_settings(cls, store: JobStore, settings) -> "SlurmLauncher":
         return cls(store, connect=settings.connect, threads=settings.threads, template=settings.slurm_template,
-                   options=settings.slurm_options, time_limit=settings.slurm_time, grace=settings.slurm_grace)
+                   options=settings.slurm_options, time_limit=settings.slurm_time, grace=settings.slurm_grace,
+                   poll=settings.slurm_poll)
 
     # ---- Slurm commands ---------------------------------------------------------------
     def _slurm(self, *cmd: str, check: bool = True) -> str:
@@ -189,5 +192,5 @@ class SlurmLauncher(LocalLauncher):
             elif j.reason == CANCEL_REQUESTED and time.time_ns() - j.updated_ns > self.kill_wait * 1e9:
                 self._slurm("scancel", j.slurm_id, check=False)  # the run did not stop on SIGINT
 
-    def run_forever(self, stop, every: float = 2.0) -> None:  # squeue every 2 s is gentle on slurmctld
-        super().run_forever(stop, every)
+    def run_forever(self, stop, every: float | None = None) -> None:  # self.poll: 2 s by default, gentle on slurmctld
+        super().run_forever(stop, self.poll if every is None else every)

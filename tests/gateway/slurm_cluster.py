@@ -39,6 +39,8 @@ SelectTypeParameters=CR_Core
 MpiDefault=none
 ReturnToService=2
 SchedulerType=sched/backfill
+# a submission is scheduled at slurmctld's next 1 s pass, not up to 3 s later (the default)
+SchedulerParameters=batch_sched_delay=0
 SwitchType=switch/none
 JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none

@@ -46,3 +46,13 @@ def test_slurm_template_renders_to_a_valid_script(tmp_path):
     (tmp_path / "s.sh").write_text(text)
     assert subprocess.run(["bash", "-n", str(tmp_path / "s.sh")]).returncode == 0
     assert TEMPLATE.parent == DEPLOY / "slurm"
+
+
+def test_slurm_launcher_polls_every_2_s_unless_told(tmp_path, monkeypatch):
+    from gateway.app import Settings
+
+    store = JobStore(tmp_path / "jobs.sqlite")
+    monkeypatch.delenv("SLOSH_GATEWAY_SLURM_POLL", raising=False)
+    assert SlurmLauncher.from_settings(store, Settings()).poll == 2.0  # gentle on a shared slurmctld
+    monkeypatch.setenv("SLOSH_GATEWAY_SLURM_POLL", "0.5")  # what tests/gateway/slurm_scenario.py uses
+    assert SlurmLauncher.from_settings(store, Settings()).poll == 0.5
