@@ -22,7 +22,7 @@ from pydantic_core import PydanticCustomError
 
 from solver.geometry import TankGeometry, make_tank
 from solver.layout import LayoutError, layout_probes
-from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SCHEME_DEFAULTS, SHIFTING, WALL_MODELS
+from solver.names import BALANCE, KERNELS, LIMITERS, RIEMANN_SOLVERS, SCHEME_DEFAULTS, SHIFTING, WALL_MODELS
 
 DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 DOF_UNITS = ("m", "m", "m", "deg", "deg", "deg")  # in files and outputs (radians inside)
@@ -117,6 +117,8 @@ class Resolution(_Model):
     kernel: str = Field("wendland-c2", description=f"one of {sorted(KERNELS)}")
     riemann: str | None = Field(None, description=f"one of {sorted(RIEMANN_SOLVERS)}; default per dims")
     limiter: str = Field("vanleer", description=f"MUSCL slope limiter, one of {sorted(LIMITERS)}")
+    balance: str | None = Field(None, description=f"the pressure reconstruction at a fluid pair, one of {sorted(BALANCE)}: "
+                                "'hydrostatic' limits the dynamic pressure only (solver.names.BALANCE); default per dims")
     wall: str | None = Field(None, description=f"fluid-wall model, one of {sorted(WALL_MODELS)}; default per dims")
     shifting: str | None = Field(None, description=f"particle shifting, one of {sorted(SHIFTING)}; default per dims")
     skin: float = Field(0.3, ge=0.0, le=1.0, description="neighbour-list skin as a fraction of h [-]")
@@ -130,7 +132,7 @@ class Resolution(_Model):
         if (self.H_over_dr is None) == (self.dr is None):
             raise ValueError("give exactly one of H_over_dr and dr")
         for field, table in (("kernel", KERNELS), ("riemann", RIEMANN_SOLVERS), ("limiter", LIMITERS), ("wall", WALL_MODELS),
-                             ("shifting", SHIFTING)):
+                             ("shifting", SHIFTING), ("balance", BALANCE)):
             if getattr(self, field) is not None and getattr(self, field) not in table:
                 raise ValueError(f"{field} {getattr(self, field)!r} is not one of {sorted(table)}")
         return self

@@ -29,6 +29,13 @@ WALL_MODELS = {"riemann-muscl": 0, "riemann-first-order": 1, "riemann-lowdiss": 
 #: delta+-SPH, tangential only at the free surface (physics.shifting)
 SHIFTING = {"none": 0, "delta-plus": 1}
 
+#: the MUSCL reconstruction of the pressure at a fluid pair: "none", or "hydrostatic": the pair's
+#: hydrostatic jump rho f.d (f the body force per unit mass, gravity and the imposed motion's
+#: fictitious forces without Coriolis) is taken out before the slope limiter and put back after
+#: it, so the limiter acts on the dynamic pressure only and a clipped slope does not diffuse the
+#: hydrostatic part through the Riemann solver (a well-balanced reconstruction; issue 34)
+BALANCE = {"none": 0, "hydrostatic": 1}
+
 #: scheme defaults per number of dimensions (a case field that is not given takes these),
 #: chosen from the standing-wave, dam-break and Martin & Moyce measurements of issue 13 (the
 #: README's Validation section): the "riemann-lowdiss" wall in both, h/dr 2.0 in 2D (the first
@@ -42,8 +49,14 @@ SHIFTING = {"none": 0, "delta-plus": 1}
 #: and sum m/rho within 0.025 %, though its field still spreads, ten times slower (settled level
 #: +10.7 % of H after 440 s, +96 % under "delta-plus"; docs/validation/long/storm-2d/). What
 #: "delta-plus" was chosen for, re-measured side by side in the README (Wave fidelity): from a
-#: disordered start it keeps twice the standing wave; 20 % more CPU per step against 4 %.
+#: disordered start it keeps twice the standing wave; 20 % more CPU per step against 4 %. The
+#: hydrostatic balance in 2D (issue 34): without it the storm's volumes lose their hydrostatic
+#: stratification where the limiter clips (its settled level +3.0 % of H after 93.5 s; with it
+#: +0.5 %), and the wave from a disordered field keeps 0.753 instead of 0.699 at H/dr 40; in 3D
+#: not yet measured over a long run.
 SCHEME_DEFAULTS = {
-    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4},
-    3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0},
+    2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4,
+        "balance": "hydrostatic"},
+    3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0,
+        "balance": "none"},
 }

@@ -174,14 +174,17 @@ class PairKernels(NamedTuple):
 
 
 @functools.cache
-def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKernels:
+def pair_kernels(dims: int, kernel: int, solver: int, limiter: int, balance: int = 0) -> PairKernels:
     """The fluid-fluid pair loops compiled for one scheme: ``dims``, and the ``Params`` codes of the
     kernel, Riemann solver and limiter as constants (so ``fluid_forces`` meets no branch on them
     per pair, and its divisions can share one). In 2D (x = 0) no x component is loaded or
     computed. Each scheme's closures are numba functions of their own, cached apart (numba's
     cache keys include the closure's values); a scheme compiles in about 3 s on first use.
-    ``Params`` still carries the codes: the loops use these constants instead."""
+    ``Params`` still carries the codes: the loops use these constants instead. ``balance`` is the
+    code of ``resolution.balance`` (``names.BALANCE``): with 1 the pressure's hydrostatic jump is
+    taken out of the limited reconstruction (``fluid_forces``)."""
     three = dims == 3
+    balanced = balance == 1
 
     @pair_kernel
     def within_support(pa, pb, start, lst, r2max, out_start, out, end, pad):
@@ -283,8 +286,9 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
             mut[i] = prm.smag * math.sqrt(2.0 * dd)
 
     @pair_kernel
-    def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, dudt, dvdt):
+    def fluid_forces(pos, vel, vol, rho, p, gradp, gradu, mut, nstart, nend, nlist, prm, fb, dudt, dvdt):
         """Fluid-fluid part of eq. (6) and (7): writes du/dt and dV/dt (pairs as in ``gradients``).
+        ``fb`` the body force per unit mass of each particle (read when the scheme is balanced).
 
         MUSCL states along e = d / r at the pair midpoint, the limiters (homogeneous of degree 1)
         taking the differences along d and their results scaled by 1/r.
@@ -309,9 +313,17 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 inside = 1.0 if (r2 < r2max) & (r2 > 0.0) else 0.0
                 r = math.sqrt(r2 if r2 > 0.0 else r2max)
                 # MUSCL: left state from i, right from j, slopes limited against the central differences
-                dpc = p[j] - p[i]
-                n1, d1 = limit_fraction(lim, dot3(three, gradp, i, dx, dy, dz), dpc)
-                n2, d2 = limit_fraction(lim, dot3(three, gradp, j, dx, dy, dz), dpc)
+                # balanced: the pair's hydrostatic jump hyd = rho f.d (f at the midpoint, the mean of
+                # i's and j's) is taken out before the limited reconstruction and put back after it,
+                # so the limiter acts on the dynamic pressure only: a clipped slope (a*b <= 0 reads
+                # first order) no longer diffuses the hydrostatic part through the Riemann solver's
+                # (pL - pR) / (rho c0) into dV/dt (names.BALANCE)
+                hyd = 0.0
+                if balanced:
+                    hyd = 0.25 * (rho[i] + rho[j]) * (dot3(three, fb, i, dx, dy, dz) + dot3(three, fb, j, dx, dy, dz))
+                dpc = p[j] - p[i] - hyd
+                n1, d1 = limit_fraction(lim, dot3(three, gradp, i, dx, dy, dz) - hyd, dpc)
+                n2, d2 = limit_fraction(lim, dot3(three, gradp, j, dx, dy, dz) - hyd, dpc)
                 vi, vj = dot3(three, vel, i, dx, dy, dz), dot3(three, vel, j, dx, dy, dz)  # u . d
                 duc = vj - vi
                 n3, d3 = limit_fraction(lim, quadratic(three, gradu, i, dx, dy, dz), duc)
@@ -320,8 +332,8 @@ def pair_kernels(dims: int, kernel: int, solver: int, limiter: int) -> PairKerne
                 msum = ma + mb
                 i1, i2, i3, i4, i_r = 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / d4, 1.0 / r
                 i_rho, i_m = 1.0 / (rho[i] + rho[j]), 1.0 / (msum if msum > 0.0 else 1.0)
-                pl = p[i] + 0.5 * n1 * i1
-                pr = p[j] - 0.5 * n2 * i2
+                pl = p[i] + 0.5 * (n1 * i1 + hyd)
+                pr = p[j] - 0.5 * (n2 * i2 + hyd)
                 ui = vi * i_r
                 ul = ui + 0.5 * n3 * i3 * i_r
                 ur = (vj - 0.5 * n4 * i4) * i_r
@@ -640,6 +652,18 @@ def body_forces(pos, vel, frame, dims, dudt):
             dudt[i, 0] += fx
         dudt[i, 1] += fy
         dudt[i, 2] += fz
+
+
+@njit(cache=True, parallel=True)
+def body_accel(pos, frame, dims, out):
+    """The body force per unit mass at each particle, without the Coriolis part (``frame_force``):
+    the hydrostatic pressure gradient is rho times it (the balanced reconstruction of
+    ``fluid_forces``)."""
+    for i in prange(out.shape[0]):
+        fx, fy, fz = frame_force(frame, pos[i, 0], pos[i, 1], pos[i, 2], 0.0, 0.0, 0.0, False)
+        out[i, 0] = fx if dims == 3 else 0.0
+        out[i, 1] = fy
+        out[i, 2] = fz
 
 
 @njit(cache=True, parallel=True)

@@ -21,7 +21,7 @@ from solver.initial import Particles, initial_particles
 from solver.integrator import RK4_NEXT, RK4_WEIGHTS, rk_stage
 from solver.kernels import kernel_norm, kernel_w
 from solver.motion import ROTATIONS, frame_kinematics, motion_from_case
-from solver.names import KERNELS, LIMITERS, RIEMANN_SOLVERS, SHIFTING, WALL_MODELS
+from solver.names import BALANCE, KERNELS, LIMITERS, RIEMANN_SOLVERS, SHIFTING, WALL_MODELS
 from solver.neighbours import Grid, cell_starts, neighbour_lists, sort_order
 
 
@@ -114,7 +114,11 @@ class Simulation:
         self.tank = case.tank_geometry()
         self.prm = make_params(case)
         #: the fluid-fluid pair loops compiled for the case's dims and scheme (``physics.pair_kernels``)
-        self.pairs = physics.pair_kernels(case.dims, self.prm.kernel, self.prm.riemann, self.prm.limiter)
+        self.pairs = physics.pair_kernels(case.dims, self.prm.kernel, self.prm.riemann, self.prm.limiter,
+                                          BALANCE[case.resolution.balance])
+        #: the body force per unit mass at each particle of a stage, for the hydrostatic balance
+        self.balanced = BALANCE[case.resolution.balance] == BALANCE["hydrostatic"]
+        self.fbody = np.zeros((0, 3))
         self.wall_forces = physics.wall_kernel(case.dims, self.prm.kernel, self.prm.wall)
         self.shifting_field = physics.shift_kernel(case.dims, self.prm.kernel)
         self.dt = case.dt
@@ -283,8 +287,12 @@ class Simulation:
         t0 = tm.add("gradients", t0)
         self.exchange_gradients()
         t0 = tm.add("halo", t0)
+        if self.fbody.shape[0] != pos.shape[0]:
+            self.fbody = np.zeros((pos.shape[0], 3))
+        if self.balanced:
+            physics.body_accel(pos, frame, prm.dims, self.fbody)
         self.pairs.fluid_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.mut,
-                                self.ff_in_start, self.ff_end, self.ff_in, prm, self.dudt, self.dvdt)
+                                self.ff_in_start, self.ff_end, self.ff_in, prm, self.fbody, self.dudt, self.dvdt)
         t0 = tm.add("fluid_fluid", t0)
         self.wall_forces(pos, vel, vol, self.rho, self.pres, self.gradp, self.gradu, self.wall_pos, self.wall_nrm,
                          self.wall_off, self.wall_vol, self.fw_start, self.fw_end, self.fw_in, prm, frame, self.dudt,

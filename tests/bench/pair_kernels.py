@@ -44,9 +44,11 @@ def main() -> None:
     within = np.concatenate([s.ff_in[a:b] for a, b in zip(s.ff_in_start[:-1], s.ff_end)])
     pairs = int(np.sum(within != owner))  # real pairs: a list holds no self-pair but the padding
 
+    fb = s.fbody if s.fbody.shape[0] == len(pos) else np.zeros((len(pos), 3))  # body forces (a balanced scheme)
+
     def forces(k):
         return lambda: k.fluid_forces(pos, vel, vol, s.rho, s.pres, s.gradp, s.gradu, s.mut, s.ff_in_start, s.ff_end,
-                                      s.ff_in, prm, s.dudt, s.dvdt)
+                                      s.ff_in, prm, fb, s.dudt, s.dvdt)
 
     first = physics.pair_kernels(a.dims, prm.kernel, prm.riemann, LIMITERS["first-order"])
     centred = physics.pair_kernels(a.dims, prm.kernel, RIEMANN_SOLVERS["centered"], LIMITERS["first-order"])

@@ -13,7 +13,7 @@ from solver.library import builtin_names, load_case, read_case_data
 from solver.names import SCHEME_DEFAULTS
 from solver.validation import VALIDATED_H_OVER_DR
 
-SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall", "shifting", "collisions")
+SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall", "shifting", "collisions", "balance")
 
 
 @pytest.mark.parametrize("name", builtin_names())
