@@ -53,10 +53,11 @@ BALANCE = {"none": 0, "hydrostatic": 1}
 #: hydrostatic balance in 2D (issue 34): without it the storm's volumes lose their hydrostatic
 #: stratification where the limiter clips (its settled level +3.0 % of H after 93.5 s; with it
 #: +0.5 %), and the wave from a disordered field keeps 0.753 instead of 0.699 at H/dr 40; in 3D
-#: not yet measured over a long run.
+#: the first mode at H/dr 12 runs -0.97 % instead of -1.09 % over 10 periods and keeps 0.631
+#: instead of 0.589 (the 3D long run at it is still to be made).
 SCHEME_DEFAULTS = {
     2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4,
         "balance": "hydrostatic"},
     3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0,
-        "balance": "none"},
+        "balance": "hydrostatic"},
 }
