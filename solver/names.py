@@ -52,12 +52,15 @@ BALANCE = {"none": 0, "hydrostatic": 1}
 #: disordered start it keeps twice the standing wave; 20 % more CPU per step against 4 %. The
 #: hydrostatic balance in 2D (issue 34): without it the storm's volumes lose their hydrostatic
 #: stratification where the limiter clips (its settled level +3.0 % of H after 93.5 s; with it
-#: +0.5 %), and the wave from a disordered field keeps 0.753 instead of 0.699 at H/dr 40; in 3D
-#: the first mode at H/dr 12 runs -0.97 % instead of -1.09 % over 10 periods and keeps 0.631
-#: instead of 0.589 (the 3D long run at it is still to be made).
+#: +0.5 %), and the wave from a disordered field keeps 0.753 instead of 0.699 at H/dr 40. Not yet
+#: in 3D: there it takes the first mode at H/dr 12 to -0.97 % from -1.09 % over 10 periods (0.631
+#: kept instead of 0.589), but a 3D run compiled afresh and the same run from numba's cache end
+#: in other round-off (tests/solver/test_restart.py::test_cold_numba_cache_gives_the_same_run):
+#: near still water the limiter meets the dynamic pressure's round-off, and the two builds
+#: evaluate it differently; a resumed 3D run would not continue bit for bit.
 SCHEME_DEFAULTS = {
     2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4,
         "balance": "hydrostatic"},
     3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0,
-        "balance": "hydrostatic"},
+        "balance": "none"},
 }

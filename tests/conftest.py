@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,3 +30,33 @@ def mcap_cli() -> str | None:
 
 MCAP_CLI_MISSING = ("the official MCAP CLI is not installed: `make install` builds it into .tools/mcap with cargo "
                     "from github.com/foxglove/mcap (or put `mcap` on PATH)")
+
+
+#: ``slosh validate --quick`` of the 2D standing wave (H/dr 40) and the dam break (H/dr 40): about
+#: 290 CPU-s, the suite's longest single job. When its tests are selected it starts as soon as the
+#: tests are collected, on one thread, so that it runs beside the many tests that mostly wait on
+#: sockets and subprocesses; ``tests/solver/test_validate_cli.py``'s ``quick`` fixture waits for it.
+QUICK_KEY = pytest.StashKey[tuple]()
+QUICK_TESTS = ("tests/solver/test_validate_cli.py::test_validate_writes_report_json_and_plots",
+               "tests/solver/test_validate_cli.py::test_validate_quick_passes_at_the_defaults")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    if not any(item.nodeid in QUICK_TESTS for item in items):
+        return
+    import tempfile
+
+    out = Path(tempfile.mkdtemp(prefix="slosh-quick-validation-"))
+    log = open(out / "stderr.txt", "w+")
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "validate", "--quick", "--case", "standing-wave-2d",
+                             "--case", "buchner-p1", "--out", str(out / "report")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=log, text=True, env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+    config.stash[QUICK_KEY] = (out / "report", proc, log)
+
+
+def pytest_unconfigure(config):
+    started = config.stash.get(QUICK_KEY, None)
+    if started is not None and started[1].poll() is None:  # the run was cut short: stop the validation
+        started[1].kill()
+        started[1].wait()
+

@@ -47,7 +47,9 @@ def test_one_to_eight_ranks_agree_bit_for_bit(tmp_path, case, t_end):
     # 2D runs with the default close-pair collisions (which read the ghosts' velocities, exchanged
     # once more per step), 3D without; the shifting's exchanges have their own test below. 8 ranks oversubscribe 2 cores: 24 s (2D) and 20 s (3D) here
     over = ["--set", "resolution.H_over_dr=10"] if case == "sloshing-3d" else []
-    outs = [run(tmp_path, f"r{n}", case, "--set", f"time.t_end={t_end}", *over, ranks=n) for n in (1, 2, 3, 5, 8)]
+    # 1, 3 and 8 ranks: an odd count and cuts across more than one axis (2 ranks agree in
+    # test_pause_two_ranks_through_mpiexec_then_resume and test_resume_with_another_rank_count)
+    outs = [run(tmp_path, f"r{n}", case, "--set", f"time.t_end={t_end}", *over, ranks=n) for n in (1, 3, 8)]
     ref_h, ref_s = history(outs[0]), last_snapshot(outs[0])
     for out in outs[1:]:
         for a, b in zip(history(out), ref_h):

@@ -10,14 +10,17 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("validation")
-    # not the 3D standing wave: 412 CPU-s even at its coarsest (one thread, docs/validation/
-    # quick-defaults/); not martin-moyce, which tests/solver/test_validation.py runs through the
-    # same function
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "validate", "--quick", "--case", "standing-wave-2d",
-                           "--case", "buchner-p1", "--out", str(out)], capture_output=True, text=True, timeout=1800)
-    return out, proc
+def quick(request):
+    """The run ``tests/conftest.py`` started when these tests were collected: the 2D standing wave
+    and the dam break quick, one thread (not the 3D standing wave: 412 CPU-s even at its coarsest,
+    docs/validation/quick-defaults-3d/; not martin-moyce, which tests/solver/test_validation.py runs
+    through the same function)."""
+    from tests.conftest import QUICK_KEY
+
+    out, proc, log = request.config.stash[QUICK_KEY]
+    stdout, _ = proc.communicate(timeout=1800)
+    log.seek(0)
+    return out, subprocess.CompletedProcess(proc.args, proc.returncode, stdout, log.read())
 
 
 def test_validate_writes_report_json_and_plots(quick):
