@@ -47,16 +47,23 @@ def pytest_collection_modifyitems(session, config, items):
     import tempfile
 
     out = Path(tempfile.mkdtemp(prefix="slosh-quick-validation-"))
-    log = open(out / "stderr.txt", "w+")
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "validate", "--quick", "--case", "standing-wave-2d",
-                             "--case", "buchner-p1", "--out", str(out / "report")], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=log, text=True, env={**os.environ, "NUMBA_NUM_THREADS": "1"})
-    config.stash[QUICK_KEY] = (out / "report", proc, log)
+    # stdout and stderr to files: a pipe nobody reads until the fixture runs could fill and stall it
+    with open(out / "stdout.txt", "w") as so, open(out / "stderr.txt", "w") as se:
+        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "validate", "--quick", "--case",
+                                 "standing-wave-2d", "--case", "buchner-p1", "--out", str(out / "report")], cwd=ROOT,
+                                stdout=so, stderr=se, env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+    config.stash[QUICK_KEY] = (out, proc)
 
 
 def pytest_unconfigure(config):
     started = config.stash.get(QUICK_KEY, None)
-    if started is not None and started[1].poll() is None:  # the run was cut short: stop the validation
-        started[1].kill()
-        started[1].wait()
+    if started is None:
+        return
+    out, proc = started
+    if proc.poll() is None:  # the session was cut short: stop the validation
+        proc.kill()
+        proc.wait()
+    import shutil
+
+    shutil.rmtree(out, ignore_errors=True)
 

@@ -17,10 +17,10 @@ def quick(request):
     through the same function)."""
     from tests.conftest import QUICK_KEY
 
-    out, proc, log = request.config.stash[QUICK_KEY]
-    stdout, _ = proc.communicate(timeout=1800)
-    log.seek(0)
-    return out, subprocess.CompletedProcess(proc.args, proc.returncode, stdout, log.read())
+    out, proc = request.config.stash[QUICK_KEY]
+    proc.wait(timeout=1800)
+    return out / "report", subprocess.CompletedProcess(proc.args, proc.returncode, (out / "stdout.txt").read_text(),
+                                                       (out / "stderr.txt").read_text())
 
 
 def test_validate_writes_report_json_and_plots(quick):
