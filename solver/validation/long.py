@@ -97,31 +97,35 @@ def cloud_size(pos: np.ndarray, dr: float, dims: int) -> float:
 CELL_REACH = 1.5
 
 
-def cells_size(pos: np.ndarray, vol: np.ndarray, dr: float, dims: int) -> tuple[float, float]:
-    """(the water's volume read off the particles' positions, the share of the particles read
-    geometrically): the sum over the particles of their Voronoi cell's area (2D) or volume (3D)
-    where the cell is closed and within ``CELL_REACH`` dr of the particle (inside the water,
-    where the cells tile the space the particles take), else of the particle's own volume
-    ``vol`` (at the surface and the walls). On the t = 0 lattice it equals ``sum vol``; a field
-    whose particles stand wider apart than their volumes say reads larger (issue 34: the
-    spreading), one that pairs reads smaller. Unlike ``cloud_size`` it has no edge cut that a
-    spreading field falls through, and no rim that grows with the free surface's length."""
+def cell_volumes(pos: np.ndarray, dr: float, dims: int) -> np.ndarray:
+    """Per particle, the area (2D) or volume (3D) of its Voronoi cell where the cell is closed and
+    within ``CELL_REACH`` dr of the particle (inside the water, where the cells tile the space the
+    particles take), NaN elsewhere (at the surface and the walls)."""
     pts = np.ascontiguousarray(pos[:, 1:] if dims == 2 else pos)
     vor = Voronoi(pts)
     reach2 = (CELL_REACH * dr) ** 2
-    total, inside = 0.0, 0
+    out = np.full(len(pts), np.nan)
     for i, r in enumerate(vor.point_region):
         region = vor.regions[r]
         if not region or -1 in region:
-            total += vol[i]
             continue
         v = vor.vertices[region]
-        if float(((v - pts[i]) ** 2).sum(axis=1).max()) > reach2:
-            total += vol[i]
-            continue
-        total += ConvexHull(v).volume  # a Voronoi cell is convex; in 2D ConvexHull.volume is the area
-        inside += 1
-    return float(total), inside / len(pts)
+        if float(((v - pts[i]) ** 2).sum(axis=1).max()) <= reach2:
+            out[i] = ConvexHull(v).volume  # a Voronoi cell is convex; in 2D ConvexHull.volume is the area
+    return out
+
+
+def cells_size(pos: np.ndarray, vol: np.ndarray, dr: float, dims: int) -> tuple[float, float]:
+    """(the water's volume read off the particles' positions, the share of the particles read
+    geometrically): the sum over the particles of their Voronoi cell (``cell_volumes``) where it
+    is closed and near, else of the particle's own volume ``vol`` (at the surface and the walls).
+    On the t = 0 lattice it equals ``sum vol``; a field whose particles stand wider apart than
+    their volumes say reads larger (issue 34: the spreading), one that pairs reads smaller. Unlike
+    ``cloud_size`` it has no edge cut that a spreading field falls through, and no rim that grows
+    with the free surface's length."""
+    cells = cell_volumes(pos, dr, dims)
+    inside = np.isfinite(cells)
+    return float(np.where(inside, cells, vol).sum()), float(inside.mean())
 
 
 def state_row(t: float, step: int, pos, vel, p, vol, dr: float, dims: int, rho0: float, c0: float) -> dict:

@@ -1,7 +1,7 @@
 """A settled 2D field read in bands of height (issue 34: where has a long run's water spread?).
 
 Per band of 0.1 H: the particle count, the mean and smallest nearest neighbour in dr, the mean
-Voronoi cell over the particle's volume (closed cells within 1.5 dr, as ``long.cells_size``), the
+Voronoi cell over the particle's volume (closed cells within 1.5 dr, ``long.cell_volumes``), the
 pressure its volume gives (``p = c0^2 (m/V - rho0)``, the masses the case's initial ones by global
 id) over rho g H against the hydrostatic 1 - z/H, and the mean initial height of the band's
 particles (0.5 everywhere: fully mixed). The t = 0 lattice reads 1, 1, 1 and the hydrostatic.
@@ -18,25 +18,19 @@ import argparse
 import json
 
 import numpy as np
-from scipy.spatial import ConvexHull, Voronoi, cKDTree
+from scipy.spatial import cKDTree
 
 from solver.library import load_case
 from solver.simulation import Simulation
+from solver.validation.long import cell_volumes
 
 
-def bands(pos2, vol, mass, z0, case, width: float = 0.1) -> list[dict]:
+def bands(pos, vol, mass, z0, case, width: float = 0.1) -> list[dict]:
+    pos2 = pos[:, 1:]
     dr, H, fl = case.dr, case.water_depth, case.fluid
     dd, _ = cKDTree(pos2).query(pos2, k=2)
     nn = dd[:, 1] / dr
-    vor = Voronoi(pos2)
-    ratio = np.full(len(pos2), np.nan)
-    for i, ri in enumerate(vor.point_region):
-        reg = vor.regions[ri]
-        if -1 in reg or not reg:
-            continue
-        vs = vor.vertices[reg]
-        if np.max(np.linalg.norm(vs - pos2[i], axis=1)) <= 1.5 * dr:
-            ratio[i] = ConvexHull(vs).volume / vol[i]
+    ratio = cell_volumes(pos, dr, 2) / vol
     p = fl.c0**2 * (mass / vol - fl.rho0) / (fl.rho0 * fl.g * H)
     z = pos2[:, 1] / H
     out = []
@@ -69,7 +63,7 @@ def main(argv=None) -> int:
     z0[sim.p.gid[:n]] = sim.p.pos[:n, 2]
     d = np.load(a.state)
     gid = d["gid"]
-    for row in bands(d["pos"][:, 1:], d["vol"], mass[gid], z0[gid], case):
+    for row in bands(d["pos"], d["vol"], mass[gid], z0[gid], case):
         print(json.dumps(row))
     return 0
 
