@@ -47,7 +47,7 @@ BALANCE = {"none": 0, "hydrostatic": 1}
 #: pairs, and stops at 36 s; without shifting it pairs from 1 s and collapses at 67 s; with the
 #: collisions it runs 1,000,435 steps (440 s) with at most 0.42 % of its particles within 0.3 dr
 #: and sum m/rho within 0.025 %, though its field still spreads, ten times slower (settled level
-#: +10.7 % of H after 440 s, +96 % under "delta-plus"; docs/validation/long/storm-2d/). What
+#: +10.7 % of H after 440 s, +96 % under "delta-plus"; docs/validation/long/storm-2d-unbalanced/). What
 #: "delta-plus" was chosen for, re-measured side by side in the README (Wave fidelity): from a
 #: disordered start it keeps twice the standing wave; 20 % more CPU per step against 4 %. The
 #: hydrostatic balance in 2D (issue 34): without it the storm's volumes lose their hydrostatic

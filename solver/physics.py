@@ -872,6 +872,53 @@ def shifting(pos, vol, nstart, nend, nlist, prm, lam, dsh, scale, lam_surface, l
         out[i, 2] = oz
 
 
+@pair_kernel
+def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, lam, lam_surface, normals, offsets, s0,
+                       rate, out):
+    """The volume each particle's arrangement says it has, and a relaxation of its volume toward it
+    (issue 34: the storm's spreading). ``out[i]`` = 1 + rate (s0 / S_i - 1), S_i = sum_j W_ij V_j
+    over the fluid particles (i itself included) and the boundary particles (counted with V_i, as in
+    ``shifting_field``), s0 that sum on the t = 0 lattice; 1 where particle i or a fluid
+    neighbour is at the free surface (``lam`` below ``lam_surface``: the support is cut there and
+    S_i reads low for want of water, not for spreading), and within 2h of a wall plane
+    (``normals``, ``offsets``): the boundary particles do not complete the sum (on the t = 0
+    lattice S_i reads up to 19 % low next to a wall, 4 % 2-3 dr from it). A field whose particles stand wider apart
+    than their volumes say (S_i < s0) has nothing else that sees it: the pressure follows V, and
+    a uniformly wider arrangement is balanced as well as the right one (a zero-energy mode of the
+    continuity-integrated volumes). The fluid pairs of i are ``nlist[nstart[i]:nend[i]]`` (those
+    within the support), its wall pairs ``wlist[wstart[i]:wstart[i + 1]]``."""
+    three = prm.dims == 3
+    inv_h = 1.0 / prm.h
+    w0 = kernel_w(prm.kernel, 0.0, prm.alpha)
+    for i in prange(nstart.shape[0] - 1):
+        s = w0 * vol[i]
+        near = lam[i] < lam_surface
+        for w in range(normals.shape[0]):
+            dist = normals[w, 0] * pos[i, 0] + normals[w, 1] * pos[i, 1] + normals[w, 2] * pos[i, 2] - offsets[w]
+            near = near or dist < 2.0 * prm.h
+        for k in range(nstart[i], nend[i]):
+            j = np.uint64(nlist[k])
+            dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
+            if j != i:  # the lists hold i itself (once or more: it adds zeros to a gradient sum)
+                s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[j]
+            near = near or lam[j] < lam_surface
+        for k in range(wstart[i], wstart[i + 1]):
+            w = np.uint64(wlist[k])
+            dx, dy, dz, r2 = plane_pair_vector(three, pos, i, wpos, w)
+            s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[i]
+        out[i] = 1.0 if near else 1.0 + rate * (s0 / s - 1.0)
+
+
+def lattice_kernel_sum(kernel: int, alpha: float, h: float, dr: float, dims: int) -> float:
+    """sum_j W(|r_j|) dr^dims over a square (cubic) lattice of spacing dr, the particle at the
+    origin included: ``volume_consistency``'s s0, the kernel sum of the t = 0 field inside."""
+    m = int(np.ceil(2.0 * h / dr)) + 1
+    ax = np.arange(-m, m + 1) * dr
+    grids = np.meshgrid(*([ax] * dims), indexing="ij")
+    r = np.sqrt(sum(g**2 for g in grids)).ravel()
+    return float(sum(kernel_w(kernel, x / h, alpha) for x in r) * dr**dims)
+
+
 @njit(cache=True, parallel=True)
 def close_pair_collisions(pos, vel, n, start, lst, rc, out):
     """``out[i]`` for each of the ``n`` own particles: the velocity change of its inelastic

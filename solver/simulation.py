@@ -83,7 +83,7 @@ class Diagnostics:
 class PhaseTimes:
     seconds: dict = field(default_factory=lambda: dict.fromkeys(
         ("neighbours", "halo", "support", "eos", "gradients", "fluid_fluid", "fluid_wall", "body", "update", "shifting",
-         "collisions", "probes", "diagnostics"), 0.0))
+         "collisions", "consistency", "probes", "diagnostics"), 0.0))
 
     def add(self, name: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -157,6 +157,10 @@ class Simulation:
         self.shifting = SHIFTING[case.resolution.shifting]
         #: W(dr), the reference of the anti-clustering term of physics.shifting
         self.w_dr = kernel_w(self.prm.kernel, case.dr / case.h, self.prm.alpha)
+        #: the volume consistency's kernel sum of the t = 0 lattice and its rate per step
+        #: (resolution.consistency: the relaxation time in h / c0; dt = cfl h / c0)
+        self.s0 = physics.lattice_kernel_sum(self.prm.kernel, self.prm.alpha, case.h, case.dr, case.dims)
+        self.consistency_rate = case.resolution.cfl / case.resolution.consistency if case.resolution.consistency else 0.0
         self._alloc()
         self.rebuild(ref)
 
@@ -174,6 +178,7 @@ class Simulation:
         self.dudt, self.dvdt = np.zeros((n, 3)), np.zeros(n)
         self.shift = np.zeros((n, 3))
         self.dv_coll = np.zeros((n, 3))
+        self.vfac = np.ones(n)
         self.lam, self.dsh = np.zeros(m), np.zeros((m, 3))
         self.acc_pos, self.acc_vel, self.acc_vol = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
 
@@ -335,6 +340,8 @@ class Simulation:
         p.vol, self.acc_vol = self.acc_vol, p.vol
         if self.shifting:
             self._shift(umax)
+        if self.consistency_rate:
+            self._consist()
         self.wall_corrections += physics.enforce_walls(p.pos, p.vel, self.tank.normals, self.tank.offsets,
                                                        WALL_MARGIN * self.case.dr)
         self.step += 1
@@ -353,6 +360,26 @@ class Simulation:
                                       self.case.resolution.collisions * self.case.dr, self.dv_coll)
         self.p.vel += self.dv_coll[:n]
         self.times.add("collisions", t0)
+
+    def _consist(self) -> None:
+        """The volumes relaxed toward what the particles' arrangement says at the step's end
+        (``physics.volume_consistency``, ``resolution.consistency``), away from the free surface."""
+        t0 = time.perf_counter()
+        p, n = self.p, self.n
+        self.pos_s[:n] = p.pos
+        self.vol_s[:n] = p.vol
+        self.exchange_ghosts(self.pos_s, self.vol_s)
+        support_r2 = 4.0 * self.case.h * self.case.h
+        self.pairs.within_support(self.pos_s, self.pos_s, self.ff_start, self.ff_list, support_r2, self.ff_in_start, self.ff_in,
+                                  self.ff_end, physics.PAIR_VECTOR)
+        self.shifting_field(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
+                            self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
+        self.exchange_ghosts(self.lam)
+        physics.volume_consistency(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
+                                   self.fw_start, self.fw_list, self.prm, self.lam, SHIFT_LAMBDA_SURFACE, self.tank.normals,
+                                   self.tank.offsets, self.s0, self.consistency_rate, self.vfac)
+        p.vol *= self.vfac
+        self.times.add("consistency", t0)
 
     def _shift(self, umax: float) -> None:
         """Particle shifting at the end of the step (``physics.shifting``), over the new

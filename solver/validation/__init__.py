@@ -220,7 +220,8 @@ def martin_moyce_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]
 def _scheme(case) -> dict:
     r = case.resolution
     return {"kernel": r.kernel, "h_over_dr": r.h_over_dr, "riemann": r.riemann, "limiter": r.limiter,
-            "wall": r.wall, "shifting": r.shifting, "collisions": r.collisions, "balance": r.balance, "c0": case.fluid.c0,
+            "wall": r.wall, "shifting": r.shifting, "collisions": r.collisions, "balance": r.balance,
+            "consistency": r.consistency, "c0": case.fluid.c0,
             "cfl": r.cfl}
 
 
