@@ -882,10 +882,10 @@ def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, 
     neighbour is at the free surface (``lam`` below ``lam_surface``: the support is cut there and
     S_i reads low for want of water, not for spreading), and within 2h of a wall plane
     (``normals``, ``offsets``): the boundary particles do not complete the sum (on the t = 0
-    lattice S_i reads up to 19 % low next to a wall, 4 % 2-3 dr from it). A field whose particles stand wider apart
-    than their volumes say (S_i < s0) has nothing else that sees it: the pressure follows V, and
-    a uniformly wider arrangement is balanced as well as the right one (a zero-energy mode of the
-    continuity-integrated volumes). The fluid pairs of i are ``nlist[nstart[i]:nend[i]]`` (those
+    lattice S_i reads up to 19 % low next to a wall, 4 % 2-3 dr from it). A field whose particles
+    stand wider apart than their volumes say (S_i < s0) has nothing else that sees it: the
+    pressure follows V, and a uniformly wider arrangement is balanced as well as the right one (a
+    zero-energy mode of the continuity-integrated volumes). The fluid pairs of i are ``nlist[nstart[i]:nend[i]]`` (those
     within the support), its wall pairs ``wlist[wstart[i]:wstart[i + 1]]``."""
     three = prm.dims == 3
     inv_h = 1.0 / prm.h
