@@ -159,8 +159,9 @@ class Simulation:
         self.w_dr = kernel_w(self.prm.kernel, case.dr / case.h, self.prm.alpha)
         #: the volume consistency's kernel sum of the t = 0 lattice and its rate per step
         #: (resolution.consistency: the relaxation time in h / c0; dt = cfl h / c0)
-        self.s0 = physics.lattice_kernel_sum(self.prm.kernel, self.prm.alpha, case.h, case.dr, case.dims)
         self.consistency_rate = case.resolution.cfl / case.resolution.consistency if case.resolution.consistency else 0.0
+        self.s0 = physics.lattice_kernel_sum(self.prm.kernel, self.prm.alpha, case.h, case.dr,
+                                             case.dims) if self.consistency_rate else 0.0
         self._alloc()
         self.rebuild(ref)
 
@@ -361,10 +362,11 @@ class Simulation:
         self.p.vel += self.dv_coll[:n]
         self.times.add("collisions", t0)
 
-    def _consist(self) -> None:
-        """The volumes relaxed toward what the particles' arrangement says at the step's end
-        (``physics.volume_consistency``, ``resolution.consistency``), away from the free surface."""
-        t0 = time.perf_counter()
+    def _support_field(self) -> None:
+        """At the current positions of own and ghost particles (``pos_s``, ``vol_s``): the pairs
+        within 2h (``ff_in``; about half of the Verlet lists' entries, the stage lists are remade at
+        the next step's first stage) and ``physics.shifting_field``'s lambda (ghosts included) and
+        shift direction, what ``_shift`` and ``_consist`` read."""
         p, n = self.p, self.n
         self.pos_s[:n] = p.pos
         self.vol_s[:n] = p.vol
@@ -375,35 +377,30 @@ class Simulation:
         self.shifting_field(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
                             self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
         self.exchange_ghosts(self.lam)
+
+    def _consist(self) -> None:
+        """The volumes relaxed toward what the particles' arrangement says at the step's end
+        (``physics.volume_consistency``, ``resolution.consistency``), away from the free surface."""
+        t0 = time.perf_counter()
+        self._support_field()
         physics.volume_consistency(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
                                    self.fw_start, self.fw_list, self.prm, self.lam, SHIFT_LAMBDA_SURFACE, self.tank.normals,
                                    self.tank.offsets, self.s0, self.consistency_rate, self.vfac)
-        p.vol *= self.vfac
+        self.p.vol *= self.vfac
         self.times.add("consistency", t0)
 
     def _shift(self, umax: float) -> None:
         """Particle shifting at the end of the step (``physics.shifting``), over the new
         positions of own and ghost particles; velocities and volumes move with the particle."""
         t0 = time.perf_counter()
-        p, n = self.p, self.n
-        self.pos_s[:n] = p.pos
-        self.vol_s[:n] = p.vol
-        self.exchange_ghosts(self.pos_s, self.vol_s)
-        # both passes over the pairs within 2h at the new positions (about half of the Verlet
-        # lists' entries; the stage lists are remade at the next step's first stage)
-        support_r2 = 4.0 * self.case.h * self.case.h
-        self.pairs.within_support(self.pos_s, self.pos_s, self.ff_start, self.ff_list, support_r2, self.ff_in_start, self.ff_in,
-                                  self.ff_end, physics.PAIR_VECTOR)
-        self.shifting_field(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
-                            self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
-        self.exchange_ghosts(self.lam)
+        self._support_field()
         # CFL Ma (2h)^2 = 4 h U dt (dt = CFL h / c0), Ma = U / c0 with U the step's speed bound,
         # at most SHIFT_MACH_MAX: the Mach number delta+-SPH is designed for
         scale = 4.0 * self.case.h * min(umax, SHIFT_MACH_MAX * self.case.fluid.c0) * self.dt
         physics.shifting(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.prm, self.lam, self.dsh,
                          scale, SHIFT_LAMBDA_SURFACE, SHIFT_LAMBDA_SPRAY, self.tank.normals, self.tank.offsets,
                          self.shift)
-        p.pos += self.shift
+        self.p.pos += self.shift
         self.times.add("shifting", t0)
 
     def advance_to(self, t_end: float, every=None) -> None:
