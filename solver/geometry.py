@@ -78,6 +78,21 @@ class TankGeometry:
             return np.sqrt(d2**2 + dx**2)
         return d2
 
+    def volume_below(self, z: float) -> float:
+        """The tank's volume below height ``z`` (2D: its area, per unit depth) [m^3 or m^2]."""
+        return polygon_area_below(self.polygon, z) * (self.length if self.dims == 3 else 1.0)
+
+    def fill_level(self, volume: float) -> float:
+        """The height of a still free surface over ``volume`` of water in the tank (2D: an area
+        per unit depth), the inverse of ``volume_below`` (bisection to 1e-12 of the tank's height)."""
+        lo, hi = self.zmin, self.zmax
+        if not 0.0 <= volume <= self.volume_below(hi):
+            raise ValueError(f"fill_level: {volume:g} is not between 0 and the tank's volume {self.volume_below(hi):g}")
+        while hi - lo > 1e-12 * (self.zmax - self.zmin):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self.volume_below(mid) < volume else (lo, mid)
+        return 0.5 * (lo + hi)
+
     def wall_area(self) -> float:
         """Wetted-wall area scale: perimeter (2D, per unit depth) or surface (3D) [m or m^2]."""
         per = float(np.sum(np.linalg.norm(np.roll(self.polygon, -1, 0) - self.polygon, axis=1)))
@@ -88,6 +103,17 @@ class TankGeometry:
 
 def polygon_area(poly: np.ndarray) -> float:
     return 0.5 * float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
+
+
+def polygon_area_below(poly: np.ndarray, z: float) -> float:
+    """Area of the part of a CCW (y, z) polygon below height ``z`` (the polygon clipped at z)."""
+    out = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        if a[1] <= z:
+            out.append(a)
+        if (a[1] <= z) != (b[1] <= z):
+            out.append(a + (z - a[1]) / (b[1] - a[1]) * (b - a))
+    return polygon_area(np.array(out)) if len(out) >= 3 else 0.0
 
 
 def _polygon_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:

@@ -872,51 +872,95 @@ def shifting(pos, vol, nstart, nend, nlist, prm, lam, dsh, scale, lam_surface, l
         out[i, 2] = oz
 
 
-@pair_kernel
-def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, lam, lam_surface, normals, offsets, s0,
-                       rate, out):
+@njit(cache=True, inline="always")
+def _surface_target(lam, knot_lam, knot_s):
+    """The kernel sum a particle of lambda ``lam`` has on a uniform field: ``knot_s`` linear in
+    ``knot_lam`` (ascending, ``surface_kernel_sums``), the last knot's (the interior's) above
+    it, the first two knots' line continued below the first (a crest, a corner: more exposed than
+    a flat surface)."""
+    last = knot_lam.shape[0] - 1
+    if lam >= knot_lam[last]:
+        return knot_s[last]
+    k = 0
+    while k < last - 1 and lam >= knot_lam[k + 1]:
+        k += 1
+    a = (lam - knot_lam[k]) / (knot_lam[k + 1] - knot_lam[k])
+    return knot_s[k] + a * (knot_s[k + 1] - knot_s[k])
+
+
+@njit(cache=True, parallel=True)
+def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, lam, lam_min, normals, offsets, knot_lam,
+                       knot_s, rate, out):
     """The volume each particle's arrangement says it has, and a relaxation of its volume toward it
-    (issue 34: the storm's spreading). ``out[i]`` = 1 + rate (s0 / S_i - 1), S_i = sum_j W_ij V_j
+    (issue 34: the storm's spreading). ``out[i]`` = 1 + rate (s_t / S_i - 1), S_i = sum_j W_ij V_j
     over the fluid particles (i itself included) and the boundary particles (counted with V_i, as in
-    ``shifting_field``), s0 that sum on the t = 0 lattice; 1 where particle i or a fluid
-    neighbour is at the free surface (``lam`` below ``lam_surface``: the support is cut there and
-    S_i reads low for want of water, not for spreading), and within 2h of a wall plane
-    (``normals``, ``offsets``): the boundary particles do not complete the sum (on the t = 0
+    ``shifting_field``), s_t the sum a uniform field has at particle i's lambda (``lam``,
+    ``_surface_target``: the interior's s0 at full support, less toward a free surface, where the
+    support is cut and S_i reads low for want of water, not for spreading). 1 where lambda is
+    below ``lam_min`` (drops, thin jets: no uniform field to compare with) and within 2h of a wall
+    plane (``normals``, ``offsets``): the boundary particles do not complete the sum (on the t = 0
     lattice S_i reads up to 19 % low next to a wall, 4 % 2-3 dr from it). A field whose particles
-    stand wider apart than their volumes say (S_i < s0) has nothing else that sees it: the
+    stand wider apart than their volumes say (S_i < s_t) has nothing else that sees it: the
     pressure follows V, and a uniformly wider arrangement is balanced as well as the right one (a
-    zero-energy mode of the continuity-integrated volumes). The fluid pairs of i are ``nlist[nstart[i]:nend[i]]`` (those
-    within the support), its wall pairs ``wlist[wstart[i]:wstart[i + 1]]``."""
+    zero-energy mode of the continuity-integrated volumes); at the free surface the same mode packs
+    the surface row along the surface (S_i > s_t there). The fluid pairs of i are
+    ``nlist[nstart[i]:nend[i]]`` (those within the support), its wall pairs
+    ``wlist[wstart[i]:wstart[i + 1]]``."""
     three = prm.dims == 3
     inv_h = 1.0 / prm.h
     w0 = kernel_w(prm.kernel, 0.0, prm.alpha)
     for i in prange(nstart.shape[0] - 1):
         s = w0 * vol[i]
-        near = lam[i] < lam_surface
+        near = lam[i] < lam_min
         for w in range(normals.shape[0]):
             dist = normals[w, 0] * pos[i, 0] + normals[w, 1] * pos[i, 1] + normals[w, 2] * pos[i, 2] - offsets[w]
             near = near or dist < 2.0 * prm.h
+        if near:
+            out[i] = 1.0
+            continue
         for k in range(nstart[i], nend[i]):
             j = np.uint64(nlist[k])
             dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
             if j != i:  # the lists hold i itself (once or more: it adds zeros to a gradient sum)
                 s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[j]
-            near = near or lam[j] < lam_surface
         for k in range(wstart[i], wstart[i + 1]):
             w = np.uint64(wlist[k])
             dx, dy, dz, r2 = plane_pair_vector(three, pos, i, wpos, w)
             s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[i]
-        out[i] = 1.0 if near else 1.0 + rate * (s0 / s - 1.0)
+        out[i] = 1.0 + rate * (_surface_target(lam[i], knot_lam, knot_s) / s - 1.0)
 
 
 def lattice_kernel_sum(kernel: int, alpha: float, h: float, dr: float, dims: int) -> float:
     """sum_j W(|r_j|) dr^dims over a square (cubic) lattice of spacing dr, the particle at the
-    origin included: ``volume_consistency``'s s0, the kernel sum of the t = 0 field inside."""
+    origin included: the kernel sum of the t = 0 field inside (``surface_kernel_sums``' last)."""
     m = int(np.ceil(2.0 * h / dr)) + 1
     ax = np.arange(-m, m + 1) * dr
     grids = np.meshgrid(*([ax] * dims), indexing="ij")
     r = np.sqrt(sum(g**2 for g in grids)).ravel()
     return float(sum(kernel_w(kernel, x / h, alpha) for x in r) * dr**dims)
+
+
+def surface_kernel_sums(kernel: int, alpha: float, h: float, dr: float, dims: int) -> tuple[np.ndarray, np.ndarray]:
+    """``volume_consistency``'s knots: for each row of a square (cubic) lattice of spacing dr that
+    fills the half-space below a flat free surface (row k at depth (k + 1/2) dr), the lambda of
+    ``shifting_field`` (the smallest eigenvalue of sum_j (r_j - r_i) (x) grad_i W_ij dr^dims) and
+    the kernel sum sum_j W_ij dr^dims, from the surface row to the first at full support, whose
+    lambda ends the table (its sum is ``lattice_kernel_sum``'s). Lambda ascending."""
+    m = int(np.ceil(2.0 * h / dr)) + 1
+    ax = np.arange(-m, m + 1) * dr
+    lams, sums = [], []
+    for k in range(m + 1):
+        below = (np.arange(0, k + m + 1) - k) * -dr  # z_j - z_i of the rows at or below the surface
+        g = np.meshgrid(*([ax] * (dims - 1)), below, indexing="ij")
+        d = np.stack([x.ravel() for x in g], axis=1)
+        r = np.linalg.norm(d, axis=1) / h
+        sums.append(float(sum(kernel_w(kernel, q, alpha) for q in r) * dr**dims))
+        f = np.array([kernel_f(kernel, q, alpha, h) for q in r])
+        lam = float(np.linalg.eigvalsh(np.einsum("ni,nj,n->ij", d, d, -f) * dr**dims)[0])
+        if lams and lam <= lams[-1] + 1e-9:  # the support no longer reaches the surface
+            break
+        lams.append(lam)
+    return np.array(lams), np.array(sums[: len(lams)])
 
 
 @njit(cache=True, parallel=True)

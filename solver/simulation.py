@@ -39,6 +39,8 @@ STEP_LIST_MAX_REACH = 0.05
 #: of it: shifted along the surface only; Sun et al. 2017), spray below the second (not shifted)
 SHIFT_LAMBDA_SURFACE = 0.75
 SHIFT_LAMBDA_SPRAY = 0.2
+#: the volume consistency leaves alone a particle whose lambda is this far below a flat free surface's (0.50)
+CONSIST_LAMBDA_BELOW = 0.1
 #: Simulation.spacing: a particle is "paired" when another is within this distance [dr]
 SPACING_CLOSE = 0.3
 #: Simulation.thin_share: a particle inside the water (h |grad C| below FILL_INSIDE C, C = sum_j
@@ -157,11 +159,12 @@ class Simulation:
         self.shifting = SHIFTING[case.resolution.shifting]
         #: W(dr), the reference of the anti-clustering term of physics.shifting
         self.w_dr = kernel_w(self.prm.kernel, case.dr / case.h, self.prm.alpha)
-        #: the volume consistency's kernel sum of the t = 0 lattice and its rate per step
-        #: (resolution.consistency: the relaxation time in h / c0; dt = cfl h / c0)
+        #: the volume consistency's rate per step (resolution.consistency: the relaxation time in
+        #: h / c0; dt = cfl h / c0) and its targets, the kernel sums of a uniform lattice against
+        #: lambda from the free surface down to full support (the last, s0, the interior's)
         self.consistency_rate = case.resolution.cfl / case.resolution.consistency if case.resolution.consistency else 0.0
-        self.s0 = physics.lattice_kernel_sum(self.prm.kernel, self.prm.alpha, case.h, case.dr,
-                                             case.dims) if self.consistency_rate else 0.0
+        self.knot_lam, self.knot_s = physics.surface_kernel_sums(self.prm.kernel, self.prm.alpha, case.h, case.dr, case.dims)
+        self.s0 = float(self.knot_s[-1])
         self._alloc()
         self.rebuild(ref)
 
@@ -380,12 +383,13 @@ class Simulation:
 
     def _consist(self) -> None:
         """The volumes relaxed toward what the particles' arrangement says at the step's end
-        (``physics.volume_consistency``, ``resolution.consistency``), away from the free surface."""
+        (``physics.volume_consistency``, ``resolution.consistency``), away from the walls."""
         t0 = time.perf_counter()
         self._support_field()
         physics.volume_consistency(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
-                                   self.fw_start, self.fw_list, self.prm, self.lam, SHIFT_LAMBDA_SURFACE, self.tank.normals,
-                                   self.tank.offsets, self.s0, self.consistency_rate, self.vfac)
+                                   self.fw_start, self.fw_list, self.prm, self.lam, self.knot_lam[0] - CONSIST_LAMBDA_BELOW,
+                                   self.tank.normals, self.tank.offsets, self.knot_lam, self.knot_s, self.consistency_rate,
+                                   self.vfac)
         self.p.vol *= self.vfac
         self.times.add("consistency", t0)
 

@@ -349,21 +349,56 @@ def still_case(case):
 
 def still_reading(sim) -> tuple[float, float]:
     """(still level [m], floor pressure [Pa]) of a field at rest in a ``still_case``: the level
-    as the mean over columns 2 dr wide across the middle half of the free surface of the highest
-    particle centre plus dr/2; the floor pressure as the floor transducer ``FLOOR_PROBE`` reads it
-    (the probes' own reading: the wall model's load over its face)."""
+    as the mean over columns 2 dr wide (2 dr square in 3D, over the whole length) across the
+    middle half of the free surface of the highest particle centre plus dr/2; the floor pressure
+    as the floor transducer ``FLOOR_PROBE`` reads it (the probes' own reading: the wall model's
+    load over its face). In 3D a column 2 dr wide in y alone would take the highest of the
+    particles along the whole length: a disordered surface's roughness, not its level."""
     dr, tank = sim.case.dr, sim.tank
     pos = sim.p.pos[: sim.n]
-    y, z = pos[:, 1], pos[:, 2]
+    x, y, z = pos[:, 0], pos[:, 1], pos[:, 2]
     y0, y1 = _span(tank.polygon, tank.zmin + sim.case.water_depth)
     c, w = 0.5 * (y0 + y1), 0.25 * (y1 - y0)
     edges = np.arange(c - w, c + w + 1e-12, 2.0 * dr)
-    tops = [z[(y >= a) & (y < b)].max() for a, b in zip(edges[:-1], edges[1:]) if np.any((y >= a) & (y < b))]
+    mid = (y >= edges[0]) & (y < edges[-1])
+    cols = np.stack([np.digitize(y[mid], edges), (x[mid] / (2.0 * dr)).astype(np.int64) if sim.case.dims == 3
+                     else np.zeros(int(mid.sum()), dtype=np.int64)], axis=1)
+    _, column = np.unique(cols, axis=0, return_inverse=True)
+    tops = np.full(int(column.max()) + 1, -np.inf)
+    np.maximum.at(tops, column.ravel(), z[mid])
     level = float(np.mean(tops)) + 0.5 * dr
     names = [q.name for q in sim.case.probes]
     if FLOOR_PROBE not in names:
         raise ValueError(f"still_reading: the case has no {FLOOR_PROBE} probe (build it with still_case)")
     return level, float(sim.probe_pressures()[names.index(FLOOR_PROBE)])
+
+
+def still_reference(start) -> dict:
+    """What a settled field is compared with (item 3), from the t = 0 field ``start`` of a
+    ``still_case``: its own readings (``still_reading``) and those of the still water of its
+    volume, the level at which the tank holds the t = 0 sum of V (``TankGeometry.fill_level``)
+    and the floor pressure moved by rho0 g times the difference. A lattice does not fill a
+    sloping wall: at H/dr 20 the ``lng-sw-2d`` lattice leaves 28 dr^2 of its lower chamfers empty
+    (its level reads 1.5 % of H above its volume's, 0.45 % at H/dr 40); water that has moved
+    fills them, so the t = 0 readings are not what a settled field of the same volume reads."""
+    level0, floor0 = still_reading(start)
+    fluid = start.case.fluid
+    level = start.tank.fill_level(float(start.p.vol[: start.n].sum()))
+    return {"level_t0_m": level0, "floor_p_t0_pa": floor0, "level_fill_m": level,
+            "floor_fill_pa": floor0 + fluid.rho0 * fluid.g * (level - level0)}
+
+
+def still_errors(sim, ref: dict) -> dict:
+    """A settled field's still readings against ``still_reference``'s: the errors against the
+    still water of the t = 0 volume (``level_error_of_H``, ``floor_error_of_rho_g_H``, what item 3
+    judges) and the changes from the t = 0 readings."""
+    level, floor = still_reading(sim)
+    case = sim.case
+    H, rgh = case.water_depth, case.fluid.rho0 * case.fluid.g * case.water_depth
+    return {**ref, "level_m": level, "floor_p_pa": floor, "level_error_of_H": (level - ref["level_fill_m"]) / H,
+            "floor_error_of_rho_g_H": (floor - ref["floor_fill_pa"]) / rgh,
+            "level_change_from_t0_of_H": (level - ref["level_t0_m"]) / H,
+            "floor_change_from_t0_of_rho_g_H": (floor - ref["floor_p_t0_pa"]) / rgh}
 
 
 def settled(case, pos, vel, vol, mass, gid, ref, step: int, t: float, for_s: float, tau: float):
@@ -388,7 +423,8 @@ def settled(case, pos, vel, vol, mass, gid, ref, step: int, t: float, for_s: flo
 def settle(run_dir: Path, out: Path, log=print) -> dict:
     """Item 3's still-water check after a long run: from the run's newest checkpoint, the motion
     off and the velocities relaxed (``SETTLE_TAU``) for ``SETTLE_FOR`` s, the still level and the
-    floor pressure against the same readings of the case's t = 0 field. Writes ``settle.json``."""
+    floor pressure against the still water of the t = 0 volume, and their changes from the t = 0
+    field's readings (``still_reference``, ``still_errors``). Writes ``settle.json``."""
     from solver import checkpoint
     from solver.run import checkpoint_case
     from solver.simulation import Simulation
@@ -399,17 +435,14 @@ def settle(run_dir: Path, out: Path, log=print) -> dict:
     a = ck.arrays
     sim, case = settled(build_case(checkpoint_case(ck.case)), *(a[k] for k in ("pos", "vel", "vol", "mass", "gid", "ref")),
                         ck.step, ck.time, SETTLE_FOR, SETTLE_TAU)
-    level0, floor0 = still_reading(Simulation(case))
     d = sim.diagnostics()
-    level, floor = still_reading(sim)
-    H, rgh = case.water_depth, case.fluid.rho0 * case.fluid.g * case.water_depth
+    e = still_errors(sim, still_reference(Simulation(case)))
     paired, closest = sim.spacing()
     result = {"from_checkpoint_step": ck.step, "from_t_s": ck.time, "settled_for_s": SETTLE_FOR, "relaxation_s": SETTLE_TAU,
-              "kinetic_after_J": d.kinetic, "level_t0_m": level0, "level_m": level, "level_error_of_H": (level - level0) / H,
-              "floor_p_t0_pa": floor0, "floor_p_pa": floor, "floor_error_of_rho_g_H": (floor - floor0) / rgh,
-              "paired_share": paired, "closest_dr": closest,
-              "criterion": f"|level error| and |floor error| <= {MAX_STILL_ERROR:g}",
-              "passed": bool(abs(level - level0) <= MAX_STILL_ERROR * H and abs(floor - floor0) <= MAX_STILL_ERROR * rgh)}
+              "kinetic_after_J": d.kinetic, **e, "paired_share": paired, "closest_dr": closest,
+              "criterion": f"|level error| and |floor error| <= {MAX_STILL_ERROR:g} (of H, of rho g H), against the still "
+                           "water of the t = 0 volume (still_reference)",
+              "passed": bool(abs(e["level_error_of_H"]) <= MAX_STILL_ERROR and abs(e["floor_error_of_rho_g_H"]) <= MAX_STILL_ERROR)}
     out.mkdir(parents=True, exist_ok=True)
     (out / "settle.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -452,13 +485,17 @@ def run_long(out_dir: Path, names: tuple[str, ...] | None = None, log=print, con
                   "kinetic_first_last_third_J": kinetic_thirds(rows) if len(rows) >= 3 else None}
         if result["state"] == "completed":
             path = out / "settle.json"
-            st = json.loads(path.read_text()) if path.exists() else settle(run_dir, out, log)
+            st = json.loads(path.read_text()) if path.exists() else None
+            if st is None or "level_fill_m" not in st:  # none yet, or judged against the t = 0 readings (before 2026-12-24)
+                st = settle(run_dir, out, log)
             result["settle"] = st
             result["checks"] += [
-                {"figure": "still level after settling, change from t = 0 [of H]", "value": st["level_error_of_H"],
-                 "criterion": f"within +-{MAX_STILL_ERROR:g}", "passed": abs(st["level_error_of_H"]) <= MAX_STILL_ERROR},
-                {"figure": "floor pressure after settling, change from t = 0 [of rho g H]", "value": st["floor_error_of_rho_g_H"],
-                 "criterion": f"within +-{MAX_STILL_ERROR:g}", "passed": abs(st["floor_error_of_rho_g_H"]) <= MAX_STILL_ERROR}]
+                {"figure": "still level after settling, against the still water of the t = 0 volume [of H]",
+                 "value": st["level_error_of_H"], "criterion": f"within +-{MAX_STILL_ERROR:g}",
+                 "passed": abs(st["level_error_of_H"]) <= MAX_STILL_ERROR},
+                {"figure": "floor pressure after settling, against the still water of the t = 0 volume [of rho g H]",
+                 "value": st["floor_error_of_rho_g_H"], "criterion": f"within +-{MAX_STILL_ERROR:g}",
+                 "passed": abs(st["floor_error_of_rho_g_H"]) <= MAX_STILL_ERROR}]
         (out / "long.json").write_text(json.dumps(result, indent=2) + "\n")
         results[name] = result
     return results

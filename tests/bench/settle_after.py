@@ -1,5 +1,5 @@
 """The storm for T s, then the motion off and the water settled: the still level and the floor
-pressure against the same readings at t = 0 (``solver.validation.long.still_reading``), with the
+pressure against the still water of the t = 0 volume (``solver.validation.long.still_reference``), with the
 volume by both measures (issue 34: is the water's volume kept, or only sum m/rho?).
 
     python -m tests.bench.settle_after --t 20 [--settle 10] [--tau 0.5] [--set KEY=VALUE ...] [--states FILE.npz]
@@ -18,7 +18,7 @@ import numpy as np
 
 from solver.library import load_case
 from solver.simulation import Simulation
-from solver.validation.long import cloud_size, settled, still_case, still_reading
+from solver.validation.long import cloud_size, settled, still_case, still_errors, still_reference
 
 
 def main(argv=None) -> int:
@@ -32,16 +32,16 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     case = load_case(a.case, a.set)
     start = Simulation(still_case(case))
-    level0, floor0 = still_reading(start)
+    ref = still_reference(start)
     t0 = time.process_time()
     sim = Simulation(case)
     sim.advance_to(a.t)
     p = sim.p
     s2, _ = settled(case, p.pos, p.vel, p.vol, p.mass, p.gid, sim.ref, sim.step, sim.t, a.settle, a.tau)
-    level, floor = still_reading(s2)
-    H, rgh = case.water_depth, case.fluid.rho0 * case.fluid.g * case.water_depth
-    print(json.dumps({"case": a.case, "set": a.set, "t": a.t, "settle": a.settle, "level_error_of_H": (level - level0) / H,
-                      "floor_error_of_rho_g_H": (floor - floor0) / rgh,
+    e = still_errors(s2, ref)
+    print(json.dumps({"case": a.case, "set": a.set, "t": a.t, "settle": a.settle,
+                      **{k: e[k] for k in ("level_error_of_H", "floor_error_of_rho_g_H", "level_change_from_t0_of_H",
+                                           "floor_change_from_t0_of_rho_g_H")},
                       "sum_V_drift": float(s2.p.vol.sum() / start.p.vol.sum() - 1.0),
                       "cloud_drift": cloud_size(s2.p.pos, case.dr, case.dims) / cloud_size(start.p.pos, case.dr, case.dims) - 1.0,
                       "kinetic_after_J": s2.diagnostics().kinetic, "cpu_s": time.process_time() - t0}))

@@ -1,6 +1,6 @@
 """A long run's water settled from one of its snapshots: the motion off, the velocities relaxed,
-then the still level and the floor pressure against the same readings at t = 0
-(``solver.validation.long.still_reading``), with the geometric volume (``long.cells_size``)
+then the still level and the floor pressure against the still water of the t = 0 volume
+(``solver.validation.long.still_reference``), with the geometric volume (``long.cells_size``)
 before and after (issue 34: how far has the field spread by time T?).
 
     python -m tests.bench.settle_from RUN_DIR --at T [--settle 10] [--tau 0.5] [--set KEY=VALUE ...] [--states F.npz]
@@ -26,7 +26,7 @@ from solver.case import build_case
 from solver.library import apply_overrides
 from solver.run import checkpoint_case
 from solver.simulation import Simulation
-from solver.validation.long import cells_size, settled, still_case, still_reading
+from solver.validation.long import cells_size, settled, still_case, still_errors, still_reference
 
 
 def main(argv=None) -> int:
@@ -52,20 +52,20 @@ def main(argv=None) -> int:
     start = Simulation(still_case(case))
     mass = np.empty(start.n)
     mass[start.p.gid[: start.n]] = start.p.mass[: start.n]
-    level0, floor0 = still_reading(start)
+    ref = still_reference(start)
     ref0, _ = cells_size(start.p.pos[: start.n], start.p.vol[: start.n], case.dr, case.dims)
     before, _ = cells_size(pos, vol, case.dr, case.dims)
     sim, still = settled(case, pos, vel, vol, mass[gid], gid, pos, step, t, a.settle, a.tau)
     n = sim.n
-    level, floor = still_reading(sim)
+    e = still_errors(sim, ref)
     after, _ = cells_size(sim.p.pos[:n], sim.p.vol[:n], case.dr, case.dims)
     if a.states:
         np.savez(a.states, pos=sim.p.pos[:n], vol=sim.p.vol[:n], gid=sim.p.gid[:n])
-    H, rgh = case.water_depth, case.fluid.rho0 * case.fluid.g * case.water_depth
     paired, closest = sim.spacing()
     print(json.dumps({"run": str(a.run_dir), "snapshot": path.name, "t": t, "settle_s": a.settle, "tau_s": a.tau,
-                      "scheme": {k: getattr(case.resolution, k) for k in ("shifting", "collisions")},
-                      "level_error_of_H": (level - level0) / H, "floor_error_of_rho_g_H": (floor - floor0) / rgh,
+                      "scheme": {k: getattr(case.resolution, k) for k in ("shifting", "collisions", "balance", "consistency")},
+                      **{k: e[k] for k in ("level_error_of_H", "floor_error_of_rho_g_H", "level_change_from_t0_of_H",
+                                           "floor_change_from_t0_of_rho_g_H")},
                       "cells_drift_before": before / ref0 - 1.0, "cells_drift_settled": after / ref0 - 1.0,
                       "sum_V_drift": float(sim.p.vol[:n].sum() / start.p.vol[: start.n].sum() - 1.0),
                       "paired_share": paired, "closest_dr": closest}))

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -111,8 +112,10 @@ def test_long_validation_resumes_an_interrupted_run_and_keeps_one_series(tmp_pat
     # item 3: the completed run settled (motion off) and its still level and floor pressure read
     settled = json.loads((tmp_path / "tiny" / "settle.json").read_text())
     assert settled["from_t_s"] == pytest.approx(0.2, abs=0.005) and settled["settled_for_s"] == 0.05
-    assert {"still level after settling, change from t = 0 [of H]",
-            "floor pressure after settling, change from t = 0 [of rho g H]"} <= {c["figure"] for c in r["checks"]}
+    assert {"still level after settling, against the still water of the t = 0 volume [of H]",
+            "floor pressure after settling, against the still water of the t = 0 volume [of rho g H]"} <= {
+        c["figure"] for c in r["checks"]}
+    assert settled["level_fill_m"] < settled["level_t0_m"] and "level_change_from_t0_of_H" in settled
 
 
 def test_the_still_reading_of_a_field_at_rest_is_its_fill():
@@ -122,12 +125,41 @@ def test_the_still_reading_of_a_field_at_rest_is_its_fill():
     from solver.simulation import Simulation
     from solver.validation import long
 
-    for name, H_over_dr in (("lng-sw-2d", 20), ("sloshing-2d", 20)):
+    for name, H_over_dr in (("lng-sw-2d", 20), ("sloshing-2d", 20), ("sloshing-3d", 8)):
         sim = Simulation(long.still_case(load_case(name, [f"resolution.H_over_dr={H_over_dr}"])))
         c = sim.case
         level, floor = long.still_reading(sim)
         assert level == pytest.approx(sim.tank.zmin + c.water_depth, abs=1e-9)
         assert floor == pytest.approx(c.fluid.rho0 * c.fluid.g * c.water_depth, rel=0.01)
+        if c.dims == 3:  # one particle raised 0.5 dr: the level of one 2 dr square column of the many moves, not a strip's
+            pos = sim.p.pos[: sim.n]
+            i = int(np.argmax(pos[:, 2] - 1e-6 * np.abs(pos[:, 1] - pos[:, 1].mean())))
+            pos[i, 2] += 0.5 * c.dr
+            raised, _ = long.still_reading(sim)
+            y = pos[:, 1][pos[:, 2] > pos[:, 2].max() - 0.6 * c.dr]
+            strips = (0.5 * (y.max() - y.min())) / (2.0 * c.dr)  # 2 dr strips across the middle half
+            assert 0.0 < raised - level < 0.5 * (0.5 * c.dr / strips)  # a strip's reading moves 0.5 dr / strips
+
+
+def test_the_still_reference_is_the_still_water_of_the_t0_volume():
+    """long.still_reference: the level at which the tank holds the t = 0 field's sum V, and the
+    floor pressure moved by rho0 g times its difference from the t = 0 reading. A lattice fills a
+    rectangle (hydrostatic-2d: no difference), not a chamfer: lng-sw-2d's t = 0 level reads about
+    1.5 % of H above its volume's at H/dr 20 and 0.45 % at 40 (28 and 33 dr^2 left empty)."""
+    from solver.library import load_case
+    from solver.simulation import Simulation
+    from solver.validation import long
+
+    for name, H_over_dr, lo, hi in (("hydrostatic-2d", 15, -1e-9, 1e-9), ("lng-sw-2d", 20, 0.014, 0.017),
+                                    ("lng-sw-2d", 40, 0.0035, 0.0055)):
+        sim = Simulation(long.still_case(load_case(name, [f"resolution.H_over_dr={H_over_dr}"])))
+        c, ref = sim.case, long.still_reference(sim)
+        assert sim.tank.volume_below(ref["level_fill_m"]) == pytest.approx(sim.p.vol[: sim.n].sum(), rel=1e-9)
+        assert lo <= (ref["level_t0_m"] - ref["level_fill_m"]) / c.water_depth <= hi
+        assert ref["floor_p_t0_pa"] - ref["floor_fill_pa"] == pytest.approx(
+            c.fluid.rho0 * c.fluid.g * (ref["level_t0_m"] - ref["level_fill_m"]), rel=1e-12, abs=1e-9)
+        e = long.still_errors(sim, ref)  # the t = 0 field against itself: its changes are zero
+        assert e["level_change_from_t0_of_H"] == 0.0 and e["floor_change_from_t0_of_rho_g_H"] == 0.0
 
 
 @pytest.mark.parametrize("name,H_over_dr", [("lng-sw-2d", 20), ("sloshing-3d", 8)])
