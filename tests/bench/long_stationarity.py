@@ -79,7 +79,8 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    edges = np.arange(0.0, t1 + WINDOW, WINDOW)
+    # bins over the span counted (impacts in the warm-up are not), equal, about WINDOW s each, the last ending at t1
+    edges = np.linspace(t0, t1, max(1, int(round((t1 - t0) / WINDOW))) + 1)
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax[0].hist([i.t_peak for i in imp], bins=edges, histtype="step", lw=1.2, label="all probes")
     if busiest:
@@ -87,7 +88,8 @@ def main(argv=None) -> int:
     for span in (first, last):
         ax[0].axvspan(*span, color="0.9", zorder=0)
     ax[0].axvline(t0, color="k", ls=":", lw=0.8, label="warm-up end")
-    ax[0].set_ylabel(f"impacts per {WINDOW:g} s\n(> {a.threshold_bar:g} bar ship)")
+    ax[0].set_ylabel(f"impacts per {edges[1] - edges[0]:.3g} s\n(> {a.threshold_bar:g} bar ship)")
+    ax[0].set_xlim(0.0, t1)
     ax[0].legend(loc="upper left")
     ax[1].plot(t, ke, lw=0.6, label="kinetic energy")
     w = 20
