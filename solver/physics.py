@@ -889,12 +889,11 @@ def _surface_target(lam, knot_lam, knot_s):
 
 
 @njit(cache=True, parallel=True)
-def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, lam, lam_min, normals, offsets, knot_lam,
-                       knot_s, rate, out):
+def volume_consistency(pos, vol, nstart, nend, nlist, prm, lam, lam_min, normals, offsets, knot_lam, knot_s, rate, out):
     """The volume each particle's arrangement says it has, and a relaxation of its volume toward it
     (issue 34: the storm's spreading). ``out[i]`` = 1 + rate (s_t / S_i - 1), S_i = sum_j W_ij V_j
-    over the fluid particles (i itself included) and the boundary particles (counted with V_i, as in
-    ``shifting_field``), s_t the sum a uniform field has at particle i's lambda (``lam``,
+    over the fluid particles (i itself included; no boundary particle is within the support of a
+    particle farther than 2h from every wall plane, the only ones relaxed), s_t the sum a uniform field has at particle i's lambda (``lam``,
     ``_surface_target``: the interior's s0 at full support, less toward a free surface, where the
     support is cut and S_i reads low for want of water, not for spreading). 1 where lambda is
     below ``lam_min`` (drops, thin jets: no uniform field to compare with) and within 2h of a wall
@@ -904,8 +903,7 @@ def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, 
     pressure follows V, and a uniformly wider arrangement is balanced as well as the right one (a
     zero-energy mode of the continuity-integrated volumes); at the free surface the same mode packs
     the surface row along the surface (S_i > s_t there). The fluid pairs of i are
-    ``nlist[nstart[i]:nend[i]]`` (those within the support), its wall pairs
-    ``wlist[wstart[i]:wstart[i + 1]]``."""
+    ``nlist[nstart[i]:nend[i]]`` (those within the support)."""
     three = prm.dims == 3
     inv_h = 1.0 / prm.h
     w0 = kernel_w(prm.kernel, 0.0, prm.alpha)
@@ -923,21 +921,7 @@ def volume_consistency(pos, vol, nstart, nend, nlist, wpos, wstart, wlist, prm, 
             dx, dy, dz, r2 = plane_pair_vector(three, pos, i, pos, j)
             if j != i:  # the lists hold i itself (once or more: it adds zeros to a gradient sum)
                 s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[j]
-        for k in range(wstart[i], wstart[i + 1]):
-            w = np.uint64(wlist[k])
-            dx, dy, dz, r2 = plane_pair_vector(three, pos, i, wpos, w)
-            s += kernel_w(prm.kernel, math.sqrt(r2) * inv_h, prm.alpha) * vol[i]
         out[i] = 1.0 + rate * (_surface_target(lam[i], knot_lam, knot_s) / s - 1.0)
-
-
-def lattice_kernel_sum(kernel: int, alpha: float, h: float, dr: float, dims: int) -> float:
-    """sum_j W(|r_j|) dr^dims over a square (cubic) lattice of spacing dr, the particle at the
-    origin included: the kernel sum of the t = 0 field inside (``surface_kernel_sums``' last)."""
-    m = int(np.ceil(2.0 * h / dr)) + 1
-    ax = np.arange(-m, m + 1) * dr
-    grids = np.meshgrid(*([ax] * dims), indexing="ij")
-    r = np.sqrt(sum(g**2 for g in grids)).ravel()
-    return float(sum(kernel_w(kernel, x / h, alpha) for x in r) * dr**dims)
 
 
 def surface_kernel_sums(kernel: int, alpha: float, h: float, dr: float, dims: int) -> tuple[np.ndarray, np.ndarray]:
@@ -945,7 +929,7 @@ def surface_kernel_sums(kernel: int, alpha: float, h: float, dr: float, dims: in
     fills the half-space below a flat free surface (row k at depth (k + 1/2) dr), the lambda of
     ``shifting_field`` (the smallest eigenvalue of sum_j (r_j - r_i) (x) grad_i W_ij dr^dims) and
     the kernel sum sum_j W_ij dr^dims, from the surface row to the first at full support, whose
-    lambda ends the table (its sum is ``lattice_kernel_sum``'s). Lambda ascending."""
+    lambda ends the table (its sum, s0, the interior's). Lambda ascending."""
     m = int(np.ceil(2.0 * h / dr)) + 1
     ax = np.arange(-m, m + 1) * dr
     lams, sums = [], []

@@ -163,8 +163,8 @@ class Simulation:
         #: h / c0; dt = cfl h / c0) and its targets, the kernel sums of a uniform lattice against
         #: lambda from the free surface down to full support (the last, s0, the interior's)
         self.consistency_rate = case.resolution.cfl / case.resolution.consistency if case.resolution.consistency else 0.0
-        self.knot_lam, self.knot_s = physics.surface_kernel_sums(self.prm.kernel, self.prm.alpha, case.h, case.dr, case.dims)
-        self.s0 = float(self.knot_s[-1])
+        self.knot_lam, self.knot_s = (physics.surface_kernel_sums(self.prm.kernel, self.prm.alpha, case.h, case.dr, case.dims)
+                                      if self.consistency_rate else (np.zeros(0), np.zeros(0)))
         self._alloc()
         self.rebuild(ref)
 
@@ -381,15 +381,20 @@ class Simulation:
                             self.fw_start, self.fw_list, self.prm, self.w_dr, self.lam, self.dsh)
         self.exchange_ghosts(self.lam)
 
+    @property
+    def s0(self) -> float:
+        """The volume consistency's interior target, the kernel sum of the t = 0 lattice at full
+        support (the last of its knots; the consistency on)."""
+        return float(self.knot_s[-1])
+
     def _consist(self) -> None:
         """The volumes relaxed toward what the particles' arrangement says at the step's end
         (``physics.volume_consistency``, ``resolution.consistency``), away from the walls."""
         t0 = time.perf_counter()
         self._support_field()
-        physics.volume_consistency(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.wall_pos,
-                                   self.fw_start, self.fw_list, self.prm, self.lam, self.knot_lam[0] - CONSIST_LAMBDA_BELOW,
-                                   self.tank.normals, self.tank.offsets, self.knot_lam, self.knot_s, self.consistency_rate,
-                                   self.vfac)
+        physics.volume_consistency(self.pos_s, self.vol_s, self.ff_in_start, self.ff_end, self.ff_in, self.prm, self.lam,
+                                   self.knot_lam[0] - CONSIST_LAMBDA_BELOW, self.tank.normals, self.tank.offsets, self.knot_lam,
+                                   self.knot_s, self.consistency_rate, self.vfac)
         self.p.vol *= self.vfac
         self.times.add("consistency", t0)
 
