@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import numba
 import numpy as np
 
@@ -478,6 +479,26 @@ def check_inputs_unchanged(case, ck: checkpoint.Checkpoint, log=print) -> None:
                             f"started with; restore the file or start a new run")
 
 
+def check_probe_file(out: Path, case, ck: checkpoint.Checkpoint) -> None:
+    """A resume appends to ``probes.h5`` after the checkpoint's step: the file must be there and
+    reach that step, or the rows recorded before it would be lost (an empty file written over a
+    missing one) or leave a silent gap (an older copy). Raises CaseError naming what is wrong."""
+    path = out / "probes.h5"
+    if not path.is_file():
+        raise CaseError(f"cannot resume {out}: {path.name} is missing (the checkpoint {ck.path.name if ck.path else ''} "
+                        f"continues its probe record at step {ck.step}); restore it or start a new run")
+    try:
+        with h5py.File(path, "r") as f:
+            steps = f["step"]
+            last = int(steps[-1]) if steps.shape[0] else -1
+    except (OSError, KeyError) as err:
+        raise CaseError(f"cannot resume {out}: {path.name} is not a probe record this run wrote ({err})") from None
+    due = ck.step - ck.step % case.output.probe_every  # the last probe row at or before the checkpoint
+    if last < due:
+        raise CaseError(f"cannot resume {out}: {path.name} ends at step {last}, before the checkpoint's last probe row "
+                        f"(step {due}): the rows between would be missing; restore the run's own {path.name}")
+
+
 def resume_run(out: Path, overrides: list[str], *, progress: bool = True, control: Control | None = None,
                log=print, comm=None, extra_sinks: list[Sink] | None = None) -> dict:
     """Continue the run in ``out`` from its newest valid checkpoint."""
@@ -487,6 +508,7 @@ def resume_run(out: Path, overrides: list[str], *, progress: bool = True, contro
     ck = checkpoint.newest_valid(out / "checkpoints", log=log)
     case = build_case(apply_overrides(checkpoint_case(ck.case), overrides))
     check_inputs_unchanged(case, ck, log if comm is None or comm.rank == 0 else (lambda *_a, **_k: None))
+    check_probe_file(out, case, ck)
     if comm is None or comm.rank == 0:
         log(f"resuming {case.name} from {ck.path.name} (step {ck.step}, t = {ck.time:.6g} s, epoch {ck.epoch + 1})")
     return run_case(case, out, progress=progress, control=control, resume=ck, comm=comm, extra_sinks=extra_sinks)

@@ -114,6 +114,21 @@ def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
     assert r.returncode == 2 and "no checkpoint to resume from" in r.stderr
 
 
+def test_resume_without_its_probe_record_is_a_clear_error(tmp_path):
+    """A resume appends to probes.h5: without it (or with a file that is not one) it refuses,
+    naming the file, instead of writing an empty record over the lost one (issue 34: a copied run
+    directory without its probes.h5 failed with h5py's KeyError 'step')."""
+    r = slosh("run", *RUN, "--out", str(tmp_path), "--quiet", "--set", "time.t_end=0.01")
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "probes.h5").unlink()
+    r = slosh("resume", str(tmp_path), "--set", "time.t_end=0.02")
+    assert r.returncode == 2 and "probes.h5 is missing" in r.stderr, r.stderr
+    assert not (tmp_path / "probes.h5").exists()
+    h5py.File(tmp_path / "probes.h5", "w").close()
+    r = slosh("resume", str(tmp_path), "--set", "time.t_end=0.02")
+    assert r.returncode == 2 and "not a probe record" in r.stderr, r.stderr
+
+
 @pytest.mark.parametrize("ranks,sig,delay,state", [(1, signal.SIGUSR1, 0.2, "paused"), (2, signal.SIGUSR1, 0.6, "paused"),
                                                     (2, signal.SIGINT, 0.2, "cancelled")])
 def test_signal_while_the_run_starts(tmp_path, reference, ranks, sig, delay, state):
