@@ -126,10 +126,16 @@ class Resolution(_Model):
                                      "closer than this many dr that approaches loses its relative normal velocity (an "
                                      "inelastic collision, momentum kept; physics.close_pair_collisions); 0: off; default "
                                      "per dims (2D 0.4: what keeps the 2D field from pairing without shifting, issue 34) [dr]")
-    consistency: float = Field(0.0, ge=0.0, description="after each step, the volumes of the particles away from the "
-                               "free surface relaxed toward what their arrangement says (sum_j W_ij V_j against the "
-                               "t = 0 lattice's; physics.volume_consistency) over this many h/c0; 0: off (issue 34, "
-                               "an experiment: not validated) [h/c0]")
+    collisions_part: float | None = Field(None, ge=0.0, description="a pair closer than resolution.collisions dr is "
+                                          "parted toward it, its relative normal velocity raised to (rc - r) / tau, tau = "
+                                          "this many h/c0 (physics.close_pair_collisions); 0: an approach is only stopped; "
+                                          "default per dims (issue 34) [h/c0]")
+    consistency: float | None = Field(None, ge=0.0, description="after each step, the volumes of the particles "
+                                      "farther than 2h from the walls and not in spray relaxed toward what their "
+                                      "arrangement says (sum_j W_ij V_j against a uniform lattice's at the particle's "
+                                      "lambda, the free surface included; physics.volume_consistency) over this many "
+                                      "h/c0; 0: off; default per dims (2D 600: what keeps the storm's field from "
+                                      "spreading, issue 34) [h/c0]")
 
     @model_validator(mode="after")
     def _check(self) -> "Resolution":

@@ -57,10 +57,16 @@ BALANCE = {"none": 0, "hydrostatic": 1}
 #: kept instead of 0.589), but a 3D run compiled afresh and the same run from numba's cache end
 #: in other round-off (tests/solver/test_restart.py::test_cold_numba_cache_gives_the_same_run):
 #: near still water the limiter meets the dynamic pressure's round-off, and the two builds
-#: evaluate it differently; a resumed 3D run would not continue bit for bit.
+#: evaluate it differently; a resumed 3D run would not continue bit for bit. The volume
+#: consistency in 2D (issue 34; 600 h/c0, targets by lambda): the storm's field no longer spreads
+#: (its first 93.5 s settled: level +0.11 % of H against +2.1 %; the Voronoi cells within +1.0 % over
+#: 217 s against +5.1 %) and the wave from a disordered field keeps 0.834 at H/dr 40; 15 % more CPU
+#: in the storm. Collisions that part a pair inside 0.4 dr over 10 h/c0 (2D): where two free
+#: surfaces meet (the storm at 208 s) a stopped pair is pushed on to 0.2 dr by the water behind, and
+#: 1.7 % of the particles sat within 0.3 dr for 0.3 s; parted, none comes within 0.35 dr there.
 SCHEME_DEFAULTS = {
     2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4,
-        "balance": "hydrostatic"},
+        "collisions_part": 10.0, "balance": "hydrostatic", "consistency": 600.0},
     3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0,
-        "balance": "none"},
+        "collisions_part": 0.0, "balance": "none", "consistency": 0.0},
 }

@@ -948,16 +948,20 @@ def surface_kernel_sums(kernel: int, alpha: float, h: float, dr: float, dims: in
 
 
 @njit(cache=True, parallel=True)
-def close_pair_collisions(pos, vel, n, start, lst, rc, out):
-    """``out[i]`` for each of the ``n`` own particles: the velocity change of its inelastic
-    collisions with the fluid particles j closer than ``rc`` that approach it, (u_i - u_j) . e < 0
-    with e = (r_i - r_j) / |r_i - r_j|: -1/2 (u_i - u_j) . e e each (equal masses: the pair's
-    relative normal velocity removed, its momentum kept), summed over j at the state before any
-    change (Jacobi: j computes the opposite change from the same state, on its own rank too).
-    The pairs are the Verlet lists ``lst[start[i]:start[i + 1]]`` (ghosts included, their
-    velocities in ``vel``). A velocity change only: the continuity equation sees it, unlike a
-    shift of the position (issue 34). Two particles that come closer than about 0.3 dr feel no
-    force from each other (grad W -> 0 as r -> 0) and, without shifting, stay paired."""
+def close_pair_collisions(pos, vel, n, start, lst, rc, part, out):
+    """``out[i]`` for each of the ``n`` own particles: the velocity change of its collisions with
+    the fluid particles j closer than ``rc`` whose relative normal velocity (u_i - u_j) . e, e =
+    (r_i - r_j) / |r_i - r_j|, is below the parting target v_t = ``part`` (rc - r): 1/2 (v_t -
+    (u_i - u_j) . e) e each (equal masses: the pair's relative normal velocity set to v_t, its
+    momentum kept), summed over j at the state before any change (Jacobi: j computes the opposite
+    change from the same state, on its own rank too). ``part`` = 0: an approach is stopped (an
+    inelastic collision), a pair inside rc stays; ``part`` > 0 [1/s]: a pair inside rc is also
+    parted, toward rc over 1 / part. The pairs are the Verlet lists ``lst[start[i]:start[i + 1]]``
+    (ghosts included, their velocities in ``vel``). A velocity change only: the continuity
+    equation sees it, unlike a shift of the position (issue 34). Two particles that come closer
+    than about 0.3 dr feel no force from each other (grad W -> 0 as r -> 0) and, without
+    shifting, stay paired: where two free surfaces meet at 0.3-0.6 m/s (the storm at 208 s) the
+    pressure of the particles behind pushes a stopped pair on to 0.2 dr, and only parting undoes it."""
     rc2 = rc * rc
     for i in prange(n):
         ox = oy = oz = 0.0
@@ -968,8 +972,11 @@ def close_pair_collisions(pos, vel, n, start, lst, rc, out):
             if r2 >= rc2 or r2 == 0.0:
                 continue
             vr = (vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy + (vel[i, 2] - vel[j, 2]) * dz
-            if vr < 0.0:
-                f = -0.5 * vr / r2
+            # vr and the target, both times r: the pair's relative normal velocity against part (rc - r)
+            r = math.sqrt(r2)
+            vt = part * (rc - r) * r
+            if vr < vt:
+                f = 0.5 * (vt - vr) / r2
                 ox += f * dx
                 oy += f * dy
                 oz += f * dz

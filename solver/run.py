@@ -452,7 +452,8 @@ RESUMABLE = ("time.t_end", "output.")
 
 #: scheme fields a checkpoint of an earlier release may lack, with the value that release ran:
 #: a resumed run keeps its physics when the defaults move
-SCHEME_BEFORE_DEFAULTS = {"wall": "riemann-first-order", "shifting": "none", "collisions": 0.0, "balance": "none"}
+SCHEME_BEFORE_DEFAULTS = {"wall": "riemann-first-order", "shifting": "none", "collisions": 0.0, "collisions_part": 0.0,
+                          "balance": "none", "consistency": 0.0}
 
 
 def checkpoint_case(stored: dict) -> dict:

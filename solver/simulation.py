@@ -159,6 +159,9 @@ class Simulation:
         self.shifting = SHIFTING[case.resolution.shifting]
         #: W(dr), the reference of the anti-clustering term of physics.shifting
         self.w_dr = kernel_w(self.prm.kernel, case.dr / case.h, self.prm.alpha)
+        #: the parting rate of a pair inside resolution.collisions [1/s]: c0 / (collisions_part h)
+        part = case.resolution.collisions_part
+        self.collision_part = case.fluid.c0 / (part * case.h) if part else 0.0
         #: the volume consistency's rate per step (resolution.consistency: the relaxation time in
         #: h / c0; dt = cfl h / c0) and its targets, the kernel sums of a uniform lattice against
         #: lambda from the free surface down to full support (the last, s0, the interior's)
@@ -354,14 +357,15 @@ class Simulation:
             self._collide()
 
     def _collide(self) -> None:
-        """The inelastic collisions of the approaching fluid pairs closer than
-        ``resolution.collisions`` dr (``physics.close_pair_collisions``), at the step's end state
-        (one halo exchange of positions and velocities)."""
+        """The collisions of the fluid pairs closer than ``resolution.collisions`` dr: an approach
+        stopped and, with ``resolution.collisions_part``, the pair parted toward that distance
+        (``physics.close_pair_collisions``), at the step's end state (one halo exchange of
+        positions and velocities)."""
         t0 = time.perf_counter()
         n = self.n
         self._current_positions(velocities=True)
         physics.close_pair_collisions(self.pos_s, self.vel_s, n, self.ff_start, self.ff_list,
-                                      self.case.resolution.collisions * self.case.dr, self.dv_coll)
+                                      self.case.resolution.collisions * self.case.dr, self.collision_part, self.dv_coll)
         self.p.vel += self.dv_coll[:n]
         self.times.add("collisions", t0)
 

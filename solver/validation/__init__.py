@@ -220,9 +220,8 @@ def martin_moyce_case(quick: bool, log, scheme: dict) -> tuple[CaseResult, dict]
 def _scheme(case) -> dict:
     r = case.resolution
     return {"kernel": r.kernel, "h_over_dr": r.h_over_dr, "riemann": r.riemann, "limiter": r.limiter,
-            "wall": r.wall, "shifting": r.shifting, "collisions": r.collisions, "balance": r.balance,
-            "consistency": r.consistency, "c0": case.fluid.c0,
-            "cfl": r.cfl}
+            "wall": r.wall, "shifting": r.shifting, "collisions": r.collisions, "collisions_part": r.collisions_part,
+            "balance": r.balance, "consistency": r.consistency, "c0": case.fluid.c0, "cfl": r.cfl}
 
 
 def run_suite(out_dir: Path, quick: bool, log=print, cases: tuple[str, ...] | None = None,

@@ -63,7 +63,8 @@ def main(argv=None) -> int:
         np.savez(a.states, pos=sim.p.pos[:n], vol=sim.p.vol[:n], gid=sim.p.gid[:n])
     paired, closest = sim.spacing()
     print(json.dumps({"run": str(a.run_dir), "snapshot": path.name, "t": t, "settle_s": a.settle, "tau_s": a.tau,
-                      "scheme": {k: getattr(case.resolution, k) for k in ("shifting", "collisions", "balance", "consistency")},
+                      "scheme": {k: getattr(case.resolution, k)
+                                 for k in ("shifting", "collisions", "collisions_part", "balance", "consistency")},
                       **{k: e[k] for k in ("level_error_of_H", "floor_error_of_rho_g_H", "level_change_from_t0_of_H",
                                            "floor_change_from_t0_of_rho_g_H")},
                       "cells_drift_before": before / ref0 - 1.0, "cells_drift_settled": after / ref0 - 1.0,

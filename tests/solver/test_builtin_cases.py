@@ -1,6 +1,7 @@
 """Every built-in case runs the validated scheme; the full ones at a validated resolution (issue 13).
 
-The scheme fields (kernel, h/dr, Riemann solver, limiter, wall, shifting, collisions, balance, consistency) are left to the per-dims
+The scheme fields (kernel, h/dr, Riemann solver, limiter, wall, shifting, collisions and their parting, balance,
+consistency) are left to the per-dims
 defaults of ``solver.names.SCHEME_DEFAULTS`` and the ``Resolution`` model, so a change of the
 validated scheme reaches every case; a full case (not ``-quick``) runs at or above the H/dr at
 which the validation suite states its criteria (``solver.validation.VALIDATED_H_OVER_DR``).
@@ -13,7 +14,8 @@ from solver.library import builtin_names, load_case, read_case_data
 from solver.names import SCHEME_DEFAULTS
 from solver.validation import VALIDATED_H_OVER_DR
 
-SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall", "shifting", "collisions", "balance", "consistency")
+SCHEME_FIELDS = ("kernel", "h_over_dr", "riemann", "limiter", "wall", "shifting", "collisions", "collisions_part", "balance",
+                 "consistency")
 
 
 @pytest.mark.parametrize("name", builtin_names())

@@ -7,9 +7,10 @@ from solver.library import load_case
 from solver.simulation import Simulation
 
 
-def _still(collisions: float) -> Simulation:
+def _still(collisions: float, part: float = 0.0) -> Simulation:
     return Simulation(load_case("hydrostatic-2d", ["resolution.H_over_dr=15", 'resolution.shifting="none"',
-                                                   f"resolution.collisions={collisions}"]))
+                                                   f"resolution.collisions={collisions}",
+                                                   f"resolution.collisions_part={part}"]))
 
 
 def _pair(sim: Simulation) -> tuple[int, int]:
@@ -50,15 +51,45 @@ def test_an_approaching_close_pair_loses_its_normal_relative_velocity_and_keeps_
 
 
 def test_on_by_default_in_2d_only_and_beyond_the_radius_nothing_changes():
-    """``collisions`` defaults to 0.4 dr in 2D and 0 (off) in 3D, a case's own value kept (0 too);
-    a pair 0.3 dr apart is untouched at 0.25 dr."""
-    assert load_case("hydrostatic-2d", ["resolution.H_over_dr=15"]).resolution.collisions == 0.4
+    """``collisions`` defaults to 0.4 dr in 2D, parting over 10 h/c0, and 0 (off) in 3D, a case's own
+    value kept (0 too); a pair 0.3 dr apart is untouched at 0.25 dr, parting or not."""
+    default = load_case("hydrostatic-2d", ["resolution.H_over_dr=15"]).resolution
+    assert default.collisions == 0.4 and default.collisions_part == 10.0
     assert load_case("hydrostatic-2d", ["resolution.H_over_dr=15", "resolution.collisions=0"]).resolution.collisions == 0.0
     assert load_case("sloshing-3d").resolution.collisions == 0.0
-    sim = _still(0.25)
+    sim = _still(0.25, part=10.0)
     i, j = _pair(sim)
     sim.p.vel[:] = 0.0
     sim.p.vel[i, 1], sim.p.vel[j, 1] = 0.05, -0.05
     before = sim.p.vel.copy()
     sim._collide()
     assert np.array_equal(sim.p.vel, before)
+
+
+@pytest.mark.parametrize("closing", [0.1, 0.0, -0.01, -1.0])
+def test_a_pair_inside_the_radius_is_parted_toward_it(closing):
+    """With parting (collisions at 0.5 dr over 10 h/c0) a pair 0.3 dr apart whose relative normal
+    velocity (separation positive) is below (rc - r) c0 / (10 h), approaching or at rest or parting
+    slowly, leaves at exactly that target, its tangential velocities and momentum kept and no other
+    particle changed; one parting faster is left alone."""
+    sim = _still(0.5, part=10.0)
+    i, j = _pair(sim)
+    target = (0.5 - 0.3) * sim.case.dr * sim.case.fluid.c0 / (10.0 * sim.case.h)
+    assert sim.collision_part == pytest.approx(sim.case.fluid.c0 / (10.0 * sim.case.h))
+    sim.p.vel[:] = 0.0
+    # j is at +y of i: separation is v_j - v_i along +y; closing > 0 approaches
+    rel = -closing * target if abs(closing) < 1.0 else 2.0 * target
+    sim.p.vel[i] = [0.0, -0.5 * rel, 0.03]
+    sim.p.vel[j] = [0.0, 0.5 * rel, -0.02]
+    before = sim.p.vel.copy()
+    sim._collide()
+    after = sim.p.vel
+    others = np.ones(sim.n, bool)
+    others[[i, j]] = False
+    assert np.array_equal(after[others], before[others])
+    np.testing.assert_allclose(after[i] + after[j], before[i] + before[j], atol=1e-15)
+    np.testing.assert_allclose(after[:, 2][[i, j]], before[:, 2][[i, j]], atol=1e-15)
+    if rel < target:
+        assert after[j, 1] - after[i, 1] == pytest.approx(target, rel=1e-9)
+    else:
+        assert np.array_equal(after, before)
