@@ -134,8 +134,8 @@ class Resolution(_Model):
                                       "farther than 2h from the walls and not in spray relaxed toward what their "
                                       "arrangement says (sum_j W_ij V_j against a uniform lattice's at the particle's "
                                       "lambda, the free surface included; physics.volume_consistency) over this many "
-                                      "h/c0; 0: off; default per dims (2D 600: what keeps the storm's field from "
-                                      "spreading, issue 34) [h/c0]")
+                                      "h/c0; 0: off; default per dims (600 in 2D and 3D: what keeps a storm's field "
+                                      "from spreading, issue 34) [h/c0]")
 
     @model_validator(mode="after")
     def _check(self) -> "Resolution":

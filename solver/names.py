@@ -64,9 +64,12 @@ BALANCE = {"none": 0, "hydrostatic": 1}
 #: in the storm. Collisions that part a pair inside 0.4 dr over 10 h/c0 (2D): where two free
 #: surfaces meet (the storm at 208 s) a stopped pair is pushed on to 0.2 dr by the water behind, and
 #: 1.7 % of the particles sat within 0.3 dr for 0.3 s; parted, none comes within 0.35 dr there.
+#: The consistency in 3D too: lng-dw at H/dr 16 over 100,163 steps settles with its level +0.35 %
+#: of H above the still water of its volume (without: +7.2 %) and its cells at +0.7 % (+4.8 %);
+#: the 3D wave at H/dr 12 keeps 0.569 instead of 0.589, its period -1.07 % instead of -1.09 %.
 SCHEME_DEFAULTS = {
     2: {"h_over_dr": 2.0, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.4,
         "collisions_part": 10.0, "balance": "hydrostatic", "consistency": 600.0},
     3: {"h_over_dr": 1.5, "riemann": "acoustic", "wall": "riemann-lowdiss", "shifting": "none", "collisions": 0.0,
-        "collisions_part": 0.0, "balance": "none", "consistency": 0.0},
+        "collisions_part": 0.0, "balance": "none", "consistency": 600.0},
 }

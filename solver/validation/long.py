@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import json
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -281,9 +282,10 @@ def plot_series(rows: list[dict], title: str, path: Path) -> None:
     for s in (-1, 1):
         vol.axhline(s * 100 * MAX_VOLUME_DRIFT, color="C0", ls="--", lw=0.8)
     vol.set_ylabel("sum m/rho drift [%]\n(dashed: criterion)", color="C0")
+    # the cells only: the Delaunay cloud (in series.csv) reads the water's shape, tens of per cent in
+    # 3D, and would flatten the cells' per cents
     ax[2].plot(t, 100 * np.array([r["cells_drift"] for r in rows]), lw=1, color="C1", label="Voronoi cells (left)")
-    ax[2].plot(t, 100 * np.array([r["cloud_drift"] for r in rows]), lw=0.8, color="C2", label="Delaunay cloud (left)")
-    ax[2].set_ylabel("geometric volume drift [%]", color="C1")
+    ax[2].set_ylabel("Voronoi cells drift [%]", color="C1")
     lines = ax[2].get_lines() + vol.get_lines()[:1]
     ax[2].legend(lines, [ln.get_label() for ln in lines], loc="upper left")
     ke = np.array([r["kinetic_J"] for r in rows])
@@ -294,7 +296,7 @@ def plot_series(rows: list[dict], title: str, path: Path) -> None:
     ax[3].set_ylabel("kinetic energy [J/m or J]")
     ax[3].set_xlabel("t [s, simulated]")
     ax[3].legend(loc="upper left")
-    fig.suptitle(title)
+    fig.suptitle(textwrap.fill(title, 90))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

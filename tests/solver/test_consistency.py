@@ -82,13 +82,13 @@ def test_a_consistent_lattice_is_left_alone_and_a_spread_or_packed_one_is_pulled
     assert free.sum() > 5 and np.all(sim.vfac[free] < 1.0 - 0.01 * sim.consistency_rate)  # 2.6 % of the rate
 
 
-def test_on_by_default_in_2d_only_and_the_rate_is_cfl_over_the_relaxation_time():
-    """600 h/c0 in 2D (the storm's field kept from spreading, issue 34), off in 3D (not yet measured
-    over a storm there), a case's own value kept (0 too)."""
+def test_on_by_default_and_the_rate_is_cfl_over_the_relaxation_time():
+    """600 h/c0 in 2D and 3D (the storm's field kept from spreading, issue 34), a case's own value
+    kept (0 too)."""
     sim = Simulation(load_case("hydrostatic-2d", ["resolution.H_over_dr=15"]))
     assert sim.case.resolution.consistency == 600.0
     assert sim.consistency_rate == pytest.approx(sim.case.resolution.cfl / 600.0)
     assert _still(300.0).consistency_rate == pytest.approx(sim.case.resolution.cfl / 300.0)
     off = Simulation(load_case("hydrostatic-2d", ["resolution.H_over_dr=15", "resolution.consistency=0"]))
     assert off.case.resolution.consistency == 0.0 and off.consistency_rate == 0.0 and off.knot_s.size == 0
-    assert load_case("sloshing-3d").resolution.consistency == 0.0
+    assert load_case("sloshing-3d").resolution.consistency == 600.0

@@ -153,8 +153,9 @@ def test_signal_while_the_run_starts(tmp_path, reference, ranks, sig, delay, sta
 
 def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
     """A checkpoint written before ``resolution.wall`` existed ran the first-order wall (and
-    before ``collisions`` and ``balance``, none): its resumed run keeps them when the defaults move;
-    a stored wall, collision radius or balance is kept as stored."""
+    before ``collisions``, ``balance``, ``collisions_part`` and ``consistency``, none): its resumed
+    run keeps them when the defaults move; a stored wall, collision radius, balance or consistency
+    is kept as stored."""
     from solver.case import build_case
     from solver.library import load_case
     from solver.run import checkpoint_case
@@ -162,6 +163,10 @@ def test_a_checkpoint_of_an_earlier_release_resumes_with_its_own_wall():
     stored = load_case(CASE).resolved_dict()
     old = json.loads(json.dumps(stored))
     del old["resolution"]["wall"], old["resolution"]["shifting"], old["resolution"]["collisions"], old["resolution"]["balance"]
+    del old["resolution"]["collisions_part"], old["resolution"]["consistency"]
+    assert build_case(checkpoint_case(old)).resolution.collisions_part == 0.0
+    assert build_case(checkpoint_case(old)).resolution.consistency == 0.0
+    assert build_case(checkpoint_case(stored)).resolution.consistency == stored["resolution"]["consistency"] == 600.0
     assert build_case(checkpoint_case(old)).resolution.wall == "riemann-first-order"
     assert build_case(checkpoint_case(old)).resolution.shifting == "none"
     assert build_case(checkpoint_case(old)).resolution.collisions == 0.0
