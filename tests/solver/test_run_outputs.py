@@ -111,10 +111,12 @@ def test_a_divergence_names_its_particle_the_walls_it_is_nearest_and_its_mach_nu
 
 def test_a_collapsed_field_stops_the_run_before_its_pressures_are_recorded():
     """A field whose particles sit in pairs (a fifth of them here, placed 0.02 dr apart) fails at
-    the first spacing check with limits.max_paired named; status and run.json carry the spacing."""
+    the first spacing check with limits.max_paired named; status and run.json carry the spacing.
+    The collisions off: the 2D default parts such pairs within the check's first 100 steps
+    (tests/solver/test_collisions.py), and the guard is for a field nothing parts."""
     from solver.run import SPACING_EVERY
 
-    case = load_case("hydrostatic-2d", ["resolution.H_over_dr=10", "time.t_end=1.0"])
+    case = load_case("hydrostatic-2d", ["resolution.H_over_dr=10", "time.t_end=1.0", "resolution.collisions=0"])
     col = Collector()
     runner = Runner(case, [col], progress=False)
     pos = runner.sim.p.pos
