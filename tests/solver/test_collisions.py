@@ -24,6 +24,21 @@ def _pair(sim: Simulation) -> tuple[int, int]:
     return i, j
 
 
+def _collide_pair(sim: Simulation, i: int, j: int, vi, vj) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities before and after one collision pass with only i and j moving (vi, vj); no other
+    particle changes and the pair's momentum is kept to 1e-15."""
+    sim.p.vel[:] = 0.0
+    sim.p.vel[i], sim.p.vel[j] = vi, vj
+    before = sim.p.vel.copy()
+    sim._collide()
+    after = sim.p.vel
+    others = np.ones(sim.n, bool)
+    others[[i, j]] = False
+    assert np.array_equal(after[others], before[others])
+    np.testing.assert_allclose(after[i] + after[j], before[i] + before[j], atol=1e-15)
+    return before, after
+
+
 @pytest.mark.parametrize("approach", [True, False])
 def test_an_approaching_close_pair_loses_its_normal_relative_velocity_and_keeps_its_momentum(approach):
     """Two particles 0.3 dr apart (collisions at 0.5 dr): approaching at 0.1 m/s along their
@@ -32,17 +47,8 @@ def test_an_approaching_close_pair_loses_its_normal_relative_velocity_and_keeps_
     changed; separating, nothing changes."""
     sim = _still(0.5)
     i, j = _pair(sim)
-    sim.p.vel[:] = 0.0
     sign = 1.0 if approach else -1.0
-    sim.p.vel[i] = [0.0, 0.05 * sign, 0.03]
-    sim.p.vel[j] = [0.0, -0.05 * sign, -0.02]
-    before = sim.p.vel.copy()
-    sim._collide()
-    after = sim.p.vel
-    others = np.ones(sim.n, bool)
-    others[[i, j]] = False
-    assert np.array_equal(after[others], before[others])
-    np.testing.assert_allclose(after[i] + after[j], before[i] + before[j], atol=1e-15)
+    before, after = _collide_pair(sim, i, j, [0.0, 0.05 * sign, 0.03], [0.0, -0.05 * sign, -0.02])
     if approach:
         assert abs(after[i, 1] - after[j, 1]) < 1e-15
         np.testing.assert_allclose(after[:, 2][[i, j]], before[:, 2][[i, j]], atol=1e-15)
@@ -66,8 +72,8 @@ def test_on_by_default_in_2d_only_and_beyond_the_radius_nothing_changes():
     assert np.array_equal(sim.p.vel, before)
 
 
-@pytest.mark.parametrize("closing", [0.1, 0.0, -0.01, -1.0])
-def test_a_pair_inside_the_radius_is_parted_toward_it(closing):
+@pytest.mark.parametrize("rel_over_target", [-0.1, 0.0, 0.01, 2.0])
+def test_a_pair_inside_the_radius_is_parted_toward_it(rel_over_target):
     """With parting (collisions at 0.5 dr over 10 h/c0) a pair 0.3 dr apart whose relative normal
     velocity (separation positive) is below (rc - r) c0 / (10 h), approaching or at rest or parting
     slowly, leaves at exactly that target, its tangential velocities and momentum kept and no other
@@ -76,18 +82,9 @@ def test_a_pair_inside_the_radius_is_parted_toward_it(closing):
     i, j = _pair(sim)
     target = (0.5 - 0.3) * sim.case.dr * sim.case.fluid.c0 / (10.0 * sim.case.h)
     assert sim.collision_part == pytest.approx(sim.case.fluid.c0 / (10.0 * sim.case.h))
-    sim.p.vel[:] = 0.0
-    # j is at +y of i: separation is v_j - v_i along +y; closing > 0 approaches
-    rel = -closing * target if abs(closing) < 1.0 else 2.0 * target
-    sim.p.vel[i] = [0.0, -0.5 * rel, 0.03]
-    sim.p.vel[j] = [0.0, 0.5 * rel, -0.02]
-    before = sim.p.vel.copy()
-    sim._collide()
-    after = sim.p.vel
-    others = np.ones(sim.n, bool)
-    others[[i, j]] = False
-    assert np.array_equal(after[others], before[others])
-    np.testing.assert_allclose(after[i] + after[j], before[i] + before[j], atol=1e-15)
+    # j is at +y of i: the pair's separation speed is v_j - v_i along +y (negative: approaching)
+    rel = rel_over_target * target
+    before, after = _collide_pair(sim, i, j, [0.0, -0.5 * rel, 0.03], [0.0, 0.5 * rel, -0.02])
     np.testing.assert_allclose(after[:, 2][[i, j]], before[:, 2][[i, j]], atol=1e-15)
     if rel < target:
         assert after[j, 1] - after[i, 1] == pytest.approx(target, rel=1e-9)
